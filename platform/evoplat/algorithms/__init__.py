@@ -1,0 +1,21 @@
+"""Selection schemes as ask/tell algorithms with explicit state, and the random streams they own."""
+
+from __future__ import annotations
+
+from evoplat.algorithms._contract import Algorithm, Individual, Outcome
+from evoplat.algorithms._registry import ALGORITHMS, load_algorithm
+from evoplat.algorithms._stochastic_pareto import StochasticPareto
+from evoplat.algorithms._streams import RNG_MODES, DefaultStream, make_stream, restore_stream
+
+__all__ = [
+    "ALGORITHMS",
+    "RNG_MODES",
+    "Algorithm",
+    "DefaultStream",
+    "Individual",
+    "Outcome",
+    "StochasticPareto",
+    "load_algorithm",
+    "make_stream",
+    "restore_stream",
+]

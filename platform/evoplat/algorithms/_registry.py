@@ -1,0 +1,24 @@
+"""The built-in algorithms, by the name a job file's ``[algorithm] name`` uses."""
+
+from __future__ import annotations
+
+from evoplat.algorithms._contract import Algorithm
+from evoplat.algorithms._stochastic_pareto import StochasticPareto
+from evoplat.errors import NotFoundError
+
+ALGORITHMS: dict[str, type[Algorithm]] = {
+    StochasticPareto.name: StochasticPareto,
+}
+
+
+def load_algorithm(name: str) -> type[Algorithm]:
+    """The algorithm class called ``name``.
+
+    Raises:
+        NotFoundError: for an unknown name (the message lists the known ones).
+    """
+    try:
+        return ALGORITHMS[name]
+    except KeyError:
+        known = ", ".join(f'"{n}"' for n in sorted(ALGORITHMS))
+        raise NotFoundError(f'unknown algorithm "{name}" (known: {known})') from None

@@ -1,0 +1,37 @@
+"""Query run databases: pandas DataFrames of runs, generations, genomes, fronts and ancestry,
+and plotly figures drawn from them.
+
+Example::
+
+    import evoplat.analysis as ea
+    runs = ea.runs_frame("evoplat.db", "quickstart")
+    gens = ea.generations_frame("evoplat.db", "quickstart")
+    ea.plot_curves(ea.curves(gens, runs, metric="best_error")).show()
+"""
+
+from __future__ import annotations
+
+from evoplat.analysis._figures import curves, plot_curves
+from evoplat.analysis._frames import (
+    ancestry_frame,
+    failures_frame,
+    flatten,
+    fronts_frame,
+    generations_frame,
+    genomes_frame,
+    population_frame,
+    runs_frame,
+)
+
+__all__ = [
+    "ancestry_frame",
+    "curves",
+    "failures_frame",
+    "flatten",
+    "fronts_frame",
+    "generations_frame",
+    "genomes_frame",
+    "plot_curves",
+    "population_frame",
+    "runs_frame",
+]

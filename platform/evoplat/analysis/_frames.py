@@ -1,0 +1,224 @@
+"""Run databases as pandas DataFrames.
+
+Every function takes a store (or a database URL / SQLite path, opened read-only for the call)
+and reads in one snapshot, so a frame never mixes generations that were being written. The
+column names are the export's (``evoplat export``): see docs/user-guide.md.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from typing import Any
+
+import pandas as pd
+
+from evoplat.errors import NotFoundError
+from evoplat.families import load_family
+from evoplat.records import ExperimentRecord, RunRecord
+from evoplat.store import TABLE_COLUMNS, Store, StoreReader, loads, open_store
+
+Source = Store | str | None
+"""A store, a database URL, a SQLite file path, or ``None`` for the default database."""
+
+ExperimentRef = str | int | ExperimentRecord
+
+
+@contextmanager
+def _reader(source: Source) -> Iterator[StoreReader]:
+    if isinstance(source, Store):
+        with source.snapshot() as reader:
+            yield reader
+        return
+    store = open_store(source, initialize=False)
+    try:
+        with store.snapshot() as reader:
+            yield reader
+    finally:
+        store.close()
+
+
+def _experiment(reader: StoreReader, experiment: ExperimentRef) -> ExperimentRecord:
+    if isinstance(experiment, ExperimentRecord):
+        return experiment
+    return reader.experiment(experiment)
+
+
+def _selected_runs(
+    reader: StoreReader, experiment: ExperimentRef, runs: Sequence[int] | None
+) -> list[RunRecord]:
+    exp = _experiment(reader, experiment)
+    found = reader.runs(exp.id)
+    if runs is None:
+        return found
+    wanted = set(runs)
+    chosen = [r for r in found if r.id in wanted]
+    missing = wanted - {r.id for r in chosen}
+    if missing:
+        raise NotFoundError(f"experiment {exp.name} has no run {min(missing)}")
+    return chosen
+
+
+def flatten(params: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """``{"family": {"segments": 3}}`` -> ``{"family.segments": 3}`` (lists as JSON text)."""
+    flat: dict[str, Any] = {}
+    for key, value in params.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict):
+            flat.update(flatten(value, name + "."))
+        elif isinstance(value, list):
+            flat[name] = json.dumps(value)
+        else:
+            flat[name] = value
+    return flat
+
+
+def runs_frame(source: Source, experiment: ExperimentRef) -> pd.DataFrame:
+    """One row per run: id, status, progress, seed, and one column per parameter (dotted)."""
+    with _reader(source) as reader:
+        records = _selected_runs(reader, experiment, None)
+    return _runs_frame(records)
+
+
+def _runs_frame(records: Sequence[RunRecord]) -> pd.DataFrame:
+    rows = []
+    for r in records:
+        row: dict[str, Any] = {
+            "run_id": r.id,
+            "experiment": r.experiment,
+            "point_index": r.point_index,
+            "replicate": r.replicate,
+            "seed": r.seed,
+            "status": r.status,
+            "generation": r.generation,
+            "generations": r.generations,
+            "started_at": r.started_at,
+            "finished_at": r.finished_at,
+            "error": r.error,
+        }
+        row.update(flatten(r.params))
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def generations_frame(
+    source: Source, experiment: ExperimentRef, runs: Sequence[int] | None = None
+) -> pd.DataFrame:
+    """One row per (run, generation): sizes, best genome, and every summary number
+    (``best_error``, ``mu_l1``, ``mu_hamming``, ...)."""
+    with _reader(source) as reader:
+        run_ids = [r.id for r in _selected_runs(reader, experiment, runs)]
+        return _generations_frame(reader, run_ids)
+
+
+def _generations_frame(reader: StoreReader, run_ids: Sequence[int]) -> pd.DataFrame:
+    cols = TABLE_COLUMNS["generations"]
+    rows = []
+    for row in reader.rows("generations", run_ids):
+        item = dict(zip(cols, row, strict=True))
+        summary = loads(item.pop("summary")) or {}
+        item.update(summary)
+        rows.append(item)
+    frame = pd.DataFrame(rows)
+    if frame.empty:
+        frame = pd.DataFrame(columns=[c for c in cols if c != "summary"])
+    return frame
+
+
+def genomes_frame(
+    source: Source,
+    experiment: ExperimentRef,
+    runs: Sequence[int] | None = None,
+    *,
+    decode: bool = True,
+) -> pd.DataFrame:
+    """One row per genome: provenance, every metric, and ``genome`` (the family's JSON form,
+    as text) when ``decode``."""
+    with _reader(source) as reader:
+        selected = _selected_runs(reader, experiment, runs)
+        return _genomes_frame(reader, selected, decode=decode)
+
+
+def _genomes_frame(
+    reader: StoreReader, selected: Sequence[RunRecord], *, decode: bool
+) -> pd.DataFrame:
+    cols = TABLE_COLUMNS["genomes"]
+    rows = []
+    for run in selected:
+        family = load_family(run.params["family"]["name"]) if decode else None
+        fparams = (
+            family.resolve({k: v for k, v in run.params["family"].items() if k != "name"})
+            if family
+            else None
+        )
+        for row in reader.rows("genomes", [run.id]):
+            item = dict(zip(cols, row, strict=True))
+            data = item.pop("data")
+            item.update(loads(item.pop("metrics")))
+            if family is not None and fparams is not None:
+                genome = family.decode(bytes(data), fparams)
+                item["genome"] = json.dumps(family.to_json(genome, fparams), separators=(",", ":"))
+            rows.append(item)
+    frame = pd.DataFrame(rows)
+    if frame.empty:
+        frame = pd.DataFrame(columns=[c for c in cols if c not in ("data", "metrics")])
+    return frame
+
+
+def population_frame(
+    source: Source, experiment: ExperimentRef, runs: Sequence[int] | None = None
+) -> pd.DataFrame:
+    """One row per population member per generation (``position`` = population order,
+    ``in_front`` = Pareto-front membership)."""
+    return _table_frame(source, experiment, runs, "population")
+
+
+def fronts_frame(
+    source: Source, experiment: ExperimentRef, runs: Sequence[int] | None = None
+) -> pd.DataFrame:
+    """One row per front member per generation (``position`` = order within the front,
+    ``population_position`` = place in the population)."""
+    return _table_frame(source, experiment, runs, "fronts")
+
+
+def failures_frame(
+    source: Source, experiment: ExperimentRef, runs: Sequence[int] | None = None
+) -> pd.DataFrame:
+    """Failed evaluation attempts: run, generation, genome, attempt, worker, error."""
+    return _table_frame(source, experiment, runs, "failures")
+
+
+def _table_frame(
+    source: Source, experiment: ExperimentRef, runs: Sequence[int] | None, table: Any
+) -> pd.DataFrame:
+    with _reader(source) as reader:
+        run_ids = [r.id for r in _selected_runs(reader, experiment, runs)]
+        return pd.DataFrame(list(reader.rows(table, run_ids)), columns=list(TABLE_COLUMNS[table]))
+
+
+def ancestry_frame(source: Source, run_id: int, genome_id: int) -> pd.DataFrame:
+    """A genome and all its ancestors, child first (one recursive SQL query)."""
+    with _reader(source) as reader:
+        run = reader.run(run_id)
+        records = reader.ancestry(run_id, genome_id)
+    family = load_family(run.params["family"]["name"])
+    fparams = family.resolve({k: v for k, v in run.params["family"].items() if k != "name"})
+    rows = []
+    for depth, g in enumerate(records):
+        row: dict[str, Any] = {
+            "depth": depth,
+            "run_id": run_id,
+            "genome_id": g.genome_id,
+            "local_id": g.local_id,
+            "parent_id": g.parent_id,
+            "lineage_id": g.lineage_id,
+            "birth_generation": g.birth_generation,
+            "operator": g.operator,
+        }
+        row.update(g.metrics)
+        row["genome"] = json.dumps(
+            family.to_json(family.decode(g.data, fparams), fparams), separators=(",", ":")
+        )
+        rows.append(row)
+    return pd.DataFrame(rows)

@@ -1,0 +1,64 @@
+"""``evaluate FAMILY``: genomes as JSON lines on stdin, metrics as JSON lines on stdout."""
+
+from __future__ import annotations
+
+import json
+import sys
+from typing import Annotated
+
+import typer
+
+from evoplat.cli._common import cli_errors, fail
+from evoplat.errors import GenomeFormatError, ParamError
+from evoplat.families import evaluate as evaluate_genomes
+from evoplat.families import load_family
+from evoplat.jobs import parse_value
+
+_BATCH = 4096
+
+
+@cli_errors
+def evaluate(
+    family_name: Annotated[str, typer.Argument(metavar="FAMILY", help="e.g. arrowbot")],
+    set_: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--set",
+            help="A family parameter, e.g. --set segments=5 (repeatable).",
+            show_default=False,
+        ),
+    ] = None,
+) -> None:
+    """Evaluate genomes read as JSON lines on stdin; write one JSON object of metrics per line.
+
+    Each input line is a genome in the family's JSON form (see docs/user-guide.md); output
+    lines come in the same order. Blank lines are skipped. All input is checked before anything
+    is evaluated.
+    """
+    family = load_family(family_name)
+    raw: dict[str, object] = {}
+    for item in set_ or []:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise fail(f"--set {item}: expected KEY=VALUE, e.g. segments=5")
+        raw[key.strip().removeprefix("family.")] = parse_value(value.strip())
+    try:
+        params = family.resolve(raw)
+    except ParamError as exc:
+        raise fail(f"--set {exc}") from None
+    genomes = []
+    for number, line in enumerate(sys.stdin, start=1):
+        if not line.strip():
+            continue
+        try:
+            obj = json.loads(line)
+        except json.JSONDecodeError as exc:
+            raise fail(f"stdin line {number}: not JSON ({exc.msg})") from None
+        try:
+            genomes.append(family.from_json(obj, params))
+        except GenomeFormatError as exc:
+            raise fail(f"stdin line {number}: {exc}") from None
+    for start in range(0, len(genomes), _BATCH):
+        for metrics in evaluate_genomes(family, genomes[start : start + _BATCH], params):
+            sys.stdout.write(json.dumps(metrics) + "\n")
+    sys.stdout.flush()

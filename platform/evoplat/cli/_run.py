@@ -1,0 +1,283 @@
+"""``run``, ``submit``, ``work`` and ``resume``: queue jobs and work the queue."""
+
+from __future__ import annotations
+
+import signal
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from evoplat.cli._common import (
+    DbOption,
+    InlineOption,
+    LeaseOption,
+    QuietOption,
+    RayAddressOption,
+    WorkersOption,
+    cli_errors,
+    db_hint,
+    err,
+    fail,
+    open_db,
+    out,
+    stop_on_signals,
+)
+from evoplat.cli._progress import DriverProgress
+from evoplat.driver import Driver, WorkSummary, submit
+from evoplat.execution import Executor, InlineExecutor, ray_executor
+from evoplat.jobs import load_job
+from evoplat.records import ExperimentRecord
+from evoplat.store import SqlStore
+
+JobArgument = Annotated[
+    Path, typer.Argument(help="The job file (TOML; see docs/job-files.md).", show_default=False)
+]
+SetOption = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--set",
+        help="Override a job-file key, e.g. --set family.segments=5 (repeatable).",
+        show_default=False,
+    ),
+]
+NameOption = Annotated[
+    str | None,
+    typer.Option(
+        "--name", help="Use this experiment name instead of the job file's.", show_default=False
+    ),
+]
+
+
+def _executor(inline: bool, ray_address: str | None, workers: int | None) -> Executor:
+    if inline:
+        if ray_address:
+            raise fail("--inline and --ray-address exclude each other")
+        return InlineExecutor()
+    return ray_executor(ray_address, workers)
+
+
+def _drive(
+    store: SqlStore,
+    *,
+    db: str | None,
+    experiment_id: int | None,
+    statuses: tuple[str, ...],
+    inline: bool,
+    ray_address: str | None,
+    workers: int | None,
+    quiet: bool,
+    lease_seconds: float,
+) -> WorkSummary:
+    executor = _executor(inline, ray_address, workers)
+    try:
+        progress = DriverProgress(enabled=not quiet)
+        driver = Driver(store, executor, lease_seconds=lease_seconds, progress=progress)
+        with stop_on_signals(driver.stop) as received, progress:
+            summary = driver.work(experiment_id=experiment_id, statuses=statuses)
+    finally:
+        executor.close()
+    if summary.stopped:
+        code = 143 if received and received[0] == signal.SIGTERM else 130
+        err.print(
+            f"stopped: {len(summary.interrupted)} runs interrupted, {len(summary.finished)} "
+            f"finished; continue with: evoplat resume{db_hint(store, db)}",
+            markup=False,
+        )
+        raise typer.Exit(code)
+    if summary.failed:
+        err.print(
+            f"{len(summary.failed)} runs failed (see: evoplat status{db_hint(store, db)})",
+            markup=False,
+        )
+    return summary
+
+
+def _report(
+    summary: WorkSummary, store: SqlStore, db: str | None, experiment: ExperimentRecord | None
+) -> None:
+    rate = summary.genomes / summary.seconds if summary.seconds > 0 else 0.0
+    out.print(
+        f"worked {len(summary.finished)} runs to the end in {summary.seconds:.1f} s: "
+        f"{summary.generations} generations, {summary.genomes} genomes recorded "
+        f"({rate:,.0f} genomes/s)",
+        markup=False,
+    )
+    out.print(f"results: {store.url}", markup=False)
+    if experiment is None:
+        return
+    hint = db_hint(store, db)
+    where = store.url.removeprefix("sqlite:///") if store.is_sqlite else store.url
+    out.print("look at them:", markup=False)
+    out.print(f"  evoplat status{hint}", markup=False)
+    first = store.runs(experiment.id)
+    if first:
+        out.print(f"  evoplat show {first[0].id}{hint}", markup=False)
+    out.print(
+        f"  evoplat export {experiment.name} --out results/{experiment.name}{hint}", markup=False
+    )
+    out.print(
+        '  python -c "import evoplat.analysis as ea; '
+        f"g = ea.generations_frame('{where}', '{experiment.name}'); "
+        "print(g.groupby('generation').mean(numeric_only=True).tail())\"",
+        markup=False,
+    )
+
+
+@cli_errors
+def run(
+    job: JobArgument,
+    set_: SetOption = None,
+    db: DbOption = None,
+    ray_address: RayAddressOption = None,
+    name: NameOption = None,
+    workers: WorkersOption = None,
+    inline: InlineOption = False,
+    quiet: QuietOption = False,
+    lease_seconds: LeaseOption = 60.0,
+) -> None:
+    """Submit a job and work on its runs until they are done.
+
+    Running the same job again continues its unfinished runs (and does nothing if all are
+    finished).
+    """
+    spec = load_job(job, set_ or [])
+    if name:
+        spec = spec.renamed(name)
+    store = open_db(db)
+    try:
+        experiment, created = submit(store, spec)
+        counts = store.run_counts(experiment.id)
+        verb = "created" if created else "continuing"
+        out.print(
+            f'{verb} experiment "{experiment.name}" (id {experiment.id}): '
+            f"{sum(counts.values())} runs in {store.url}",
+            markup=False,
+        )
+        summary = _drive(
+            store,
+            db=db,
+            experiment_id=experiment.id,
+            statuses=("queued", "interrupted"),
+            inline=inline,
+            ray_address=ray_address,
+            workers=workers,
+            quiet=quiet,
+            lease_seconds=lease_seconds,
+        )
+        _report(summary, store, db, experiment)
+        if summary.failed:
+            raise typer.Exit(1)
+    finally:
+        store.close()
+
+
+@cli_errors
+def submit_cmd(
+    job: JobArgument,
+    set_: SetOption = None,
+    db: DbOption = None,
+    name: NameOption = None,
+) -> None:
+    """Queue a job's runs without working on them (see: evoplat work)."""
+    spec = load_job(job, set_ or [])
+    if name:
+        spec = spec.renamed(name)
+    store = open_db(db)
+    try:
+        experiment, created = submit(store, spec)
+        counts = store.run_counts(experiment.id)
+        if created:
+            out.print(
+                f'queued experiment "{experiment.name}" (id {experiment.id}): '
+                f"{sum(counts.values())} runs in {store.url}; work on them with: evoplat work"
+                f"{db_hint(store, db)}",
+                markup=False,
+            )
+        else:
+            out.print(
+                f'experiment "{experiment.name}" (id {experiment.id}) is already queued: '
+                + ", ".join(f"{n} {s}" for s, n in sorted(counts.items())),
+                markup=False,
+            )
+    finally:
+        store.close()
+
+
+@cli_errors
+def work(
+    db: DbOption = None,
+    ray_address: RayAddressOption = None,
+    experiment: Annotated[
+        str | None,
+        typer.Option("--experiment", help="Only this experiment (name or id).", show_default=False),
+    ] = None,
+    workers: WorkersOption = None,
+    inline: InlineOption = False,
+    quiet: QuietOption = False,
+    lease_seconds: LeaseOption = 60.0,
+) -> None:
+    """Claim queued runs (and runs whose driver died) and work on them until none is left."""
+    store = open_db(db)
+    try:
+        exp = store.experiment(experiment) if experiment else None
+        summary = _drive(
+            store,
+            db=db,
+            experiment_id=exp.id if exp else None,
+            statuses=("queued",),
+            inline=inline,
+            ray_address=ray_address,
+            workers=workers,
+            quiet=quiet,
+            lease_seconds=lease_seconds,
+        )
+        _report(summary, store, db, exp)
+        if summary.failed:
+            raise typer.Exit(1)
+    finally:
+        store.close()
+
+
+@cli_errors
+def resume(
+    db: DbOption = None,
+    experiment: Annotated[
+        str | None,
+        typer.Option("--experiment", help="Only this experiment (name or id).", show_default=False),
+    ] = None,
+    ray_address: RayAddressOption = None,
+    workers: WorkersOption = None,
+    inline: InlineOption = False,
+    quiet: QuietOption = False,
+    lease_seconds: LeaseOption = 60.0,
+) -> None:
+    """Continue every interrupted run from its last checkpoint.
+
+    Interrupted means stopped (Ctrl-C, SIGTERM) or held by a driver that died: on this host a
+    dead driver is recognised at once, elsewhere once its lease expires.
+    """
+    store = open_db(db)
+    try:
+        exp = store.experiment(experiment) if experiment else None
+        summary = _drive(
+            store,
+            db=db,
+            experiment_id=exp.id if exp else None,
+            statuses=("interrupted",),
+            inline=inline,
+            ray_address=ray_address,
+            workers=workers,
+            quiet=quiet,
+            lease_seconds=lease_seconds,
+        )
+        if not summary.finished and not summary.failed and not summary.lost:
+            live = [r for r in store.runs(exp.id if exp else None, ["running"])]
+            note = f" ({len(live)} runs are held by live drivers)" if live else ""
+            out.print(f"nothing to resume{note}", markup=False)
+            return
+        _report(summary, store, db, exp)
+        if summary.failed:
+            raise typer.Exit(1)
+    finally:
+        store.close()

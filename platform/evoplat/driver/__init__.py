@@ -1,0 +1,18 @@
+"""The driver: the run queue (claim, lease, heartbeat), the run loop, and resume."""
+
+from __future__ import annotations
+
+from evoplat.driver._driver import DEFAULT_EXECUTION, Driver, Progress, WorkSummary
+from evoplat.driver._owner import Owner, holder_is_dead
+from evoplat.driver._submit import stored_spec, submit
+
+__all__ = [
+    "DEFAULT_EXECUTION",
+    "Driver",
+    "Owner",
+    "Progress",
+    "WorkSummary",
+    "holder_is_dead",
+    "stored_spec",
+    "submit",
+]

@@ -1,0 +1,517 @@
+"""The driver: claims runs, keeps the executor's workers busy, and is the only writer.
+
+One driver works many runs at once. For each group of runs that evaluate alike it measures the
+cost of a generation's evaluation and picks the unit of distribution (see
+:mod:`evoplat.execution._plan`): several generations of several runs per task for cheap
+families, chunks of one generation's evaluations for costly ones. Results are recorded one
+generation per transaction, in generation order, under the run's lease; a lost lease stops the
+work on that run at once.
+
+Stopping (``stop()``, from SIGINT/SIGTERM in the CLI) abandons the work in flight - a
+generation is either fully recorded or not at all - releases the leases and marks the runs
+``interrupted``.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+from evoplat.algorithms import load_algorithm
+from evoplat.driver._heartbeat import Heartbeat
+from evoplat.driver._owner import Owner, holder_is_dead
+from evoplat.errors import EvoplatError, LeaseLostError
+from evoplat.execution import (
+    EvaluationResult,
+    Executor,
+    Plan,
+    RunProgram,
+    SegmentResult,
+    Snapshot,
+    TaskFailed,
+    Ticket,
+    generations_for,
+    make_plan,
+)
+from evoplat.families import load_family
+from evoplat.records import Checkpoint, FailureRecord, GenerationRecord, RunRecord
+from evoplat.store import Store
+
+log = logging.getLogger(__name__)
+
+
+class Progress(Protocol):
+    """What the driver reports while it works (the CLI draws progress bars from it)."""
+
+    def claimed(self, runs: Sequence[RunRecord]) -> None: ...
+
+    def planned(self, description: str) -> None: ...
+
+    def recorded(self, record: GenerationRecord, generations: int) -> None: ...
+
+    def finished(self, run_id: int, status: str) -> None: ...
+
+
+class _Silent:
+    def claimed(self, runs: Sequence[RunRecord]) -> None:
+        pass
+
+    def planned(self, description: str) -> None:
+        pass
+
+    def recorded(self, record: GenerationRecord, generations: int) -> None:
+        pass
+
+    def finished(self, run_id: int, status: str) -> None:
+        pass
+
+
+@dataclass
+class WorkSummary:
+    """What one :meth:`Driver.work` call did."""
+
+    finished: list[int] = field(default_factory=list)
+    failed: list[int] = field(default_factory=list)
+    interrupted: list[int] = field(default_factory=list)
+    lost: list[int] = field(default_factory=list)
+    generations: int = 0
+    genomes: int = 0
+    seconds: float = 0.0
+    stopped: bool = False
+
+
+@dataclass
+class _Active:
+    run: RunRecord
+    snapshot: Snapshot
+    key: tuple[Any, ...]
+    execution: dict[str, Any]
+    program: RunProgram | None = None
+    busy: bool = False
+    # generation unit: the chunks of the current generation
+    chunks: dict[int, list[Any] | None] = field(default_factory=dict)
+
+
+@dataclass
+class _PlanState:
+    plan: Plan
+    generations_per_task: int
+    family: str
+    params: dict[str, Any]
+    task_seconds: float
+
+
+DEFAULT_EXECUTION: dict[str, Any] = {"unit": "auto", "task_seconds": 1.0, "max_attempts": 3}
+_RECLAIM_SECONDS = 5.0
+
+
+class Driver:
+    """Works runs from a store on an executor.
+
+    Args:
+        store: the run database (the driver is the only writer of the runs it holds).
+        executor: where work units run.
+        lease_seconds: a held run's lease; heartbeats renew it every third of that.
+        max_active: at most this many runs are held at once (default: 32 per worker).
+        execution: ``[execution]`` settings that override every experiment's own.
+        progress: receives progress reports.
+    """
+
+    def __init__(
+        self,
+        store: Store,
+        executor: Executor,
+        *,
+        lease_seconds: float = 60.0,
+        max_active: int | None = None,
+        execution: dict[str, Any] | None = None,
+        progress: Progress | None = None,
+        owner: Owner | None = None,
+    ):
+        self.store = store
+        self.executor = executor
+        self.owner = str(owner or Owner.this_process())
+        self.lease_seconds = lease_seconds
+        self.max_active = max_active or 32 * max(1, executor.workers)
+        self.execution_overrides = dict(execution or {})
+        self._experiment_execution: dict[int, dict[str, Any]] = {}
+        self.progress: Progress = progress or _Silent()
+        self._stop = threading.Event()
+        self._active: dict[int, _Active] = {}
+        self._plans: dict[tuple[Any, ...], _PlanState] = {}
+        self._tickets: list[Ticket] = []
+
+    def stop(self) -> None:
+        """Ask :meth:`work` to stop soon (safe from a signal handler or another thread)."""
+        self._stop.set()
+
+    # -- the loop ----------------------------------------------------------------------------
+
+    def work(
+        self,
+        *,
+        experiment_id: int | None = None,
+        statuses: Sequence[str] = ("queued",),
+        expired: bool = True,
+        max_runs: int | None = None,
+    ) -> WorkSummary:
+        """Claim runs and work them until none is left (or :meth:`stop`).
+
+        Claims runs with one of ``statuses`` (of one experiment, if given), runs whose lease
+        expired (``expired``), and runs whose holder is known to be dead (same host, process
+        gone), and resumes each from its checkpoint.
+        """
+        summary = WorkSummary()
+        start = time.perf_counter()
+        heartbeat = Heartbeat(
+            self.store, self.owner, self.lease_seconds, lambda: list(self._active)
+        )
+        heartbeat.start()
+        claimed_total = 0
+        scope = {"experiment_id": experiment_id, "statuses": statuses, "expired": expired}
+        try:
+            last_empty_claim = -math.inf
+            while not self._stop.is_set():
+                room = self.max_active - len(self._active)
+                if max_runs is not None:
+                    room = min(room, max_runs - claimed_total)
+                # With nothing to claim, look again only now and then: a claim is a write.
+                if room > 0 and time.monotonic() - last_empty_claim > _RECLAIM_SECONDS:
+                    got = self._claim(room, **scope)
+                    claimed_total += got
+                    if got == 0:
+                        last_empty_claim = time.monotonic()
+                if not self._active:
+                    break
+                for run_id in heartbeat.take_lost():
+                    self._drop(run_id, summary, "lost")
+                self._schedule(summary)
+                if not self._tickets:
+                    continue
+                done = self.executor.wait(self._tickets, timeout=0.25)
+                for ticket in done:
+                    self._tickets.remove(ticket)
+                    self._handle(ticket, summary)
+                    if self._stop.is_set():
+                        break
+        except BaseException:
+            self._abandon(summary)
+            raise
+        finally:
+            heartbeat.stop()
+            summary.seconds = time.perf_counter() - start
+        if self._stop.is_set():
+            summary.stopped = True
+            self._abandon(summary)
+        return summary
+
+    def _abandon(self, summary: WorkSummary) -> None:
+        """Give back every held run as ``interrupted``; nothing half-written exists."""
+        self.executor.cancel(self._tickets)
+        self._tickets = []
+        held = list(self._active)
+        self._active.clear()
+        if held:
+            try:
+                self.store.release_runs(self.owner, held, "interrupted")
+            except EvoplatError as exc:
+                log.warning("could not release runs %s: %s", held, exc)
+            summary.interrupted.extend(held)
+            for run_id in held:
+                self.progress.finished(run_id, "interrupted")
+
+    # -- claiming ----------------------------------------------------------------------------
+
+    def _claim(
+        self,
+        room: int,
+        *,
+        experiment_id: int | None,
+        statuses: Sequence[str],
+        expired: bool,
+    ) -> int:
+        running = self.store.runs(experiment_id, statuses=["running"])
+        dead = sorted(
+            {
+                r.lease_owner
+                for r in running
+                if r.lease_owner and r.lease_owner != self.owner and holder_is_dead(r.lease_owner)
+            }
+        )
+        runs = self.store.claim_runs(
+            self.owner,
+            limit=room,
+            lease_seconds=self.lease_seconds,
+            statuses=statuses,
+            experiment_id=experiment_id,
+            expired=expired,
+            takeover=dead,
+        )
+        if not runs:
+            return 0
+        self.progress.claimed(runs)
+        for run in runs:
+            snapshot = self._snapshot(run)
+            family = load_family(run.setup().family)
+            fparams = family.resolve(run.setup().family_params)
+            execution = self._execution_of(run.experiment_id)
+            key = (
+                run.setup().family,
+                family.evaluation_key(fparams),
+                run.params["algorithm"].get("population"),
+                execution["unit"],
+                execution["task_seconds"],
+            )
+            self._active[run.id] = _Active(run, snapshot, key, execution)
+        return len(runs)
+
+    def _execution_of(self, experiment_id: int) -> dict[str, Any]:
+        if experiment_id not in self._experiment_execution:
+            spec = self.store.experiment(experiment_id).spec
+            execution = dict(DEFAULT_EXECUTION)
+            execution.update(spec.get("execution") or {})
+            execution.update(self.execution_overrides)
+            self._experiment_execution[experiment_id] = execution
+        return self._experiment_execution[experiment_id]
+
+    def _snapshot(self, run: RunRecord) -> Snapshot:
+        setup = run.setup()
+        cp = self.store.checkpoint(run.id)
+        if cp is None:
+            return Snapshot(setup, None)
+        needed = load_algorithm(setup.algorithm).required_members(cp.state)
+        members = tuple(self.store.genomes(run.id, needed))
+        return Snapshot(setup, Checkpoint(run.id, cp.generation, cp.state, members))
+
+    # -- scheduling --------------------------------------------------------------------------
+
+    def _schedule(self, summary: WorkSummary) -> None:
+        idle: dict[tuple[Any, ...], list[_Active]] = {}
+        for active in list(self._active.values()):
+            if active.busy:
+                continue
+            if active.snapshot.finished and active.program is None:
+                self._finish(active.run.id, summary)
+                continue
+            idle.setdefault(active.key, []).append(active)
+        for key, group in idle.items():
+            state = self._plan(key, group)
+            if state is None:
+                continue
+            if state.plan.unit == "segment":
+                per = state.plan.runs_per_task
+                for i in range(0, len(group), per):
+                    part = group[i : i + per]
+                    self._submit_segment(part, state.generations_per_task, attempt=1)
+            else:
+                for active in group:
+                    self._submit_generation(active, state, summary)
+
+    def _plan(self, key: tuple[Any, ...], group: list[_Active]) -> _PlanState | None:
+        if key in self._plans:
+            return self._plans[key]
+        setup = group[0].snapshot.setup
+        family = load_family(setup.family)
+        fparams = family.resolve(setup.family_params)
+        population = int(group[0].run.params["algorithm"].get("population") or 1)
+        execution = group[0].execution
+        requested = execution["unit"]
+        if requested == "segment":
+            seconds = 0.0
+        else:
+            ticket = Ticket("probe", (setup.family, fparams, population))
+            self.executor.submit(ticket)
+            while not self.executor.wait([ticket], timeout=1.0):
+                if self._stop.is_set():
+                    self.executor.cancel([ticket])
+                    return None
+            try:
+                seconds = float(self.executor.result(ticket))
+            except TaskFailed as exc:
+                log.warning(
+                    "measuring evaluation cost failed (%s); using per-generation tasks", exc.error
+                )
+                seconds = math.inf
+        runs_in_key = sum(1 for a in self._active.values() if a.key == key)
+        plan = make_plan(
+            requested=requested,
+            generation_seconds=seconds,
+            population=population,
+            runs=runs_in_key,
+            workers=self.executor.workers,
+            task_seconds=execution["task_seconds"],
+        )
+        self.progress.planned(f"{setup.family}: {plan.describe()} on {self.executor.description}")
+        state = _PlanState(
+            plan, plan.generations_per_task, setup.family, fparams, execution["task_seconds"]
+        )
+        self._plans[key] = state
+        return state
+
+    def _submit_segment(self, group: list[_Active], generations: int, attempt: int) -> None:
+        for a in group:
+            a.busy = True
+        ticket = Ticket(
+            "advance",
+            ([a.snapshot for a in group], generations),
+            context=[a.run.id for a in group],
+            attempt=attempt,
+        )
+        self._tickets.append(self.executor.submit(ticket))
+
+    def _submit_generation(self, active: _Active, state: _PlanState, summary: WorkSummary) -> None:
+        if active.program is None:
+            active.program = RunProgram.build(active.snapshot)
+        program = active.program
+        if program.finished:
+            active.program = None
+            active.snapshot = program.snapshot()
+            return
+        program.ask()
+        data = program.asked_data()
+        chunk = state.plan.chunk
+        active.chunks = {}
+        active.busy = True
+        for index, start in enumerate(range(0, len(data), chunk)):
+            active.chunks[index] = None
+            ticket = Ticket(
+                "evaluate",
+                (state.family, state.params, data[start : start + chunk]),
+                context=(active.run.id, program.generation, index, start),
+            )
+            self._tickets.append(self.executor.submit(ticket))
+        if not data:  # nothing to evaluate (the front filled the population)
+            self._tell(active, [], summary)
+
+    # -- results -----------------------------------------------------------------------------
+
+    def _handle(self, ticket: Ticket, summary: WorkSummary) -> None:
+        try:
+            value = self.executor.result(ticket)
+        except TaskFailed as exc:
+            self._failed(ticket, exc, summary)
+            return
+        if ticket.kind == "advance":
+            self._segment_done(ticket, value, summary)
+        elif ticket.kind == "evaluate":
+            self._chunk_done(ticket, value, summary)
+
+    def _segment_done(
+        self, ticket: Ticket, results: list[SegmentResult], summary: WorkSummary
+    ) -> None:
+        mine = [r for r in results if r.run_id in self._active]
+        if not mine:
+            return
+        # Keep the workers busy: send the next segment before recording this one.
+        key = self._active[mine[0].run_id].key
+        state = self._plans[key]
+        done_gens = sum(len(r.records) for r in mine)
+        if done_gens and results[0].seconds > 0:
+            per_run_gen = results[0].seconds / done_gens
+            state.generations_per_task = generations_for(
+                state.task_seconds, per_run_gen * state.plan.runs_per_task
+            )
+        following = []
+        for r in mine:
+            active = self._active[r.run_id]
+            active.snapshot = r.snapshot
+            if not r.snapshot.finished:
+                following.append(active)
+        if following and not self._stop.is_set():
+            self._submit_segment(following, state.generations_per_task, attempt=1)
+        for r in mine:
+            active = self._active.get(r.run_id)
+            if active is None:
+                continue
+            for record in r.records:
+                if not self._record(active, record, summary):
+                    break
+            else:
+                if r.snapshot.finished:
+                    self._finish(r.run_id, summary)
+
+    def _chunk_done(self, ticket: Ticket, result: EvaluationResult, summary: WorkSummary) -> None:
+        run_id, generation, index, _start = ticket.context
+        active = self._active.get(run_id)
+        if active is None or active.program is None or active.program.generation != generation:
+            return
+        active.chunks[index] = result.metrics
+        if any(v is None for v in active.chunks.values()):
+            return
+        metrics = [m for i in sorted(active.chunks) for m in (active.chunks[i] or [])]
+        self._tell(active, metrics, summary)
+
+    def _tell(self, active: _Active, metrics: list[Any], summary: WorkSummary) -> None:
+        program = active.program
+        assert program is not None
+        record = program.tell(metrics)
+        active.chunks = {}
+        if not self._record(active, record, summary):
+            return
+        active.busy = False
+        active.snapshot = program.snapshot()
+        if program.finished:
+            active.program = None
+            self._finish(active.run.id, summary)
+
+    def _record(self, active: _Active, record: GenerationRecord, summary: WorkSummary) -> bool:
+        try:
+            self.store.record_generation(self.owner, record, self.lease_seconds)
+        except LeaseLostError as exc:
+            log.warning("%s", exc)
+            self._drop(active.run.id, summary, "lost")
+            return False
+        summary.generations += 1
+        summary.genomes += len(record.genomes)
+        self.progress.recorded(record, active.run.generations)
+        return True
+
+    def _finish(self, run_id: int, summary: WorkSummary) -> None:
+        self.store.finish_run(self.owner, run_id)
+        self._active.pop(run_id, None)
+        summary.finished.append(run_id)
+        self.progress.finished(run_id, "finished")
+
+    def _drop(self, run_id: int, summary: WorkSummary, why: str) -> None:
+        if self._active.pop(run_id, None) is not None:
+            summary.lost.append(run_id)
+            self.progress.finished(run_id, why)
+
+    def _failed(self, ticket: Ticket, exc: TaskFailed, summary: WorkSummary) -> None:
+        if ticket.kind == "advance":
+            run_ids = [r for r in ticket.context if r in self._active]
+            generation = {r: self._active[r].snapshot.next_generation for r in run_ids}
+            failures = [
+                FailureRecord(r, generation[r], None, ticket.attempt, exc.worker, exc.error)
+                for r in run_ids
+            ]
+        else:
+            run_id, gen, _index, _start = ticket.context
+            run_ids = [run_id] if run_id in self._active else []
+            failures = [FailureRecord(run_id, gen, None, ticket.attempt, exc.worker, exc.error)]
+        if not run_ids:
+            return
+        max_attempts = int(self._active[run_ids[0]].execution["max_attempts"])
+        self.store.record_failures(failures)
+        log.warning("task failed (attempt %d of %d): %s", ticket.attempt, max_attempts, exc.error)
+        if ticket.attempt < max_attempts:
+            retry = Ticket(ticket.kind, ticket.args, ticket.context, ticket.attempt + 1)
+            self._tickets.append(self.executor.submit(retry))
+            return
+        if ticket.kind == "advance" and len(run_ids) > 1:
+            # Find the run at fault: retry each run alone.
+            for r in run_ids:
+                active = self._active[r]
+                self._submit_segment([active], ticket.args[1], attempt=max_attempts)
+            return
+        for r in run_ids:
+            message = f"evaluation failed {max_attempts} times: {exc.error}"
+            self.store.fail_run(self.owner, r, message)
+            self._active.pop(r, None)
+            summary.failed.append(r)
+            self.progress.finished(r, "failed")

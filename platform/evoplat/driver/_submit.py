@@ -1,0 +1,58 @@
+"""Submitting a job: the experiment and its runs, created in one transaction."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from evoplat import code_version
+from evoplat.errors import InputError, NotFoundError
+from evoplat.jobs import JobSpec, expand
+from evoplat.records import ExperimentRecord, NewExperiment
+from evoplat.store import Store, dumps, loads
+
+
+def stored_spec(spec: JobSpec) -> dict[str, Any]:
+    """What the store keeps of a job: the document after overrides and the resolved tables."""
+    value: dict[str, Any] = loads(
+        dumps(
+            {
+                "document": spec.document,
+                "experiment": spec.experiment,
+                "execution": spec.execution,
+                "sweep": spec.sweep,
+            }
+        )
+    )
+    return value
+
+
+def submit(store: Store, spec: JobSpec) -> tuple[ExperimentRecord, bool]:
+    """Queue the job's runs; returns the experiment and whether it was created now.
+
+    Submitting the same job again (same name, same document) returns the existing experiment.
+
+    Raises:
+        InputError: an experiment of that name exists with a different job.
+    """
+    wanted = stored_spec(spec)
+    try:
+        existing = store.experiment(spec.name)
+    except NotFoundError:
+        existing = None
+    if existing is not None:
+        if existing.spec.get("document") == wanted["document"]:
+            return existing, False
+        raise InputError(
+            f'an experiment named "{spec.name}" already exists in {store.url} with a different '
+            "job; give this one another name with --name"
+        )
+    runs = tuple(expand(spec))
+    experiment = NewExperiment(
+        name=spec.name,
+        spec=wanted,
+        job_file=spec.source,
+        code_version=code_version(),
+        seed=spec.experiment["seed"],
+        runs=runs,
+    )
+    return store.create_experiment(experiment), True

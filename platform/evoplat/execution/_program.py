@@ -1,0 +1,163 @@
+"""A run's program: its family and algorithm, turning ask/tell into generation records.
+
+The same program runs in the driver (evaluations farmed out in chunks) or inside a worker
+(several generations at once, for cheap families). Either way it is rebuilt from a
+:class:`Snapshot` - the run's setup plus its last checkpoint and the genomes that checkpoint
+names - so where it runs never changes what it computes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from evoplat.algorithms import Algorithm, Individual, load_algorithm
+from evoplat.families import Family, Metrics, load_family
+from evoplat.records import Checkpoint, GenerationRecord, GenomeRecord, RunSetup
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """Everything needed to continue a run: its setup and its last checkpoint (if any)."""
+
+    setup: RunSetup
+    checkpoint: Checkpoint | None
+
+    @property
+    def next_generation(self) -> int:
+        return 0 if self.checkpoint is None else self.checkpoint.generation + 1
+
+    @property
+    def finished(self) -> bool:
+        return self.next_generation > self.setup.generations
+
+
+class RunProgram:
+    """One run's family and algorithm, one generation at a time."""
+
+    def __init__(
+        self,
+        setup: RunSetup,
+        family: Family[Any],
+        family_params: dict[str, Any],
+        algorithm: Algorithm,
+    ):
+        self.setup = setup
+        self.family = family
+        self.family_params = family_params
+        self._algorithm = algorithm
+        self._asked: list[Individual] = []
+        self._asked_data: list[bytes] | None = None
+        self._members: dict[int, GenomeRecord] = {}
+        self._last_generation: int | None = None
+
+    @classmethod
+    def build(cls, snapshot: Snapshot) -> RunProgram:
+        """The program at ``snapshot`` (a fresh run when it has no checkpoint)."""
+        setup = snapshot.setup
+        family = load_family(setup.family)
+        fparams = family.resolve(setup.family_params)
+        algorithm_cls = load_algorithm(setup.algorithm)
+        aparams = algorithm_cls.resolve(setup.algorithm_params, family)
+        cp = snapshot.checkpoint
+        if cp is None:
+            algorithm = algorithm_cls.create(
+                family, fparams, aparams, seed=setup.seed, rng=setup.rng
+            )
+            program = cls(setup, family, fparams, algorithm)
+        else:
+            members = [_individual(family, fparams, m) for m in cp.members]
+            algorithm = algorithm_cls.restore(family, fparams, aparams, cp.state, members)
+            program = cls(setup, family, fparams, algorithm)
+            program._members = {m.genome_id: m for m in cp.members}
+            program._last_generation = cp.generation
+        return program
+
+    @property
+    def run_id(self) -> int:
+        return self.setup.run_id
+
+    @property
+    def generation(self) -> int:
+        """The generation the next :meth:`ask` belongs to."""
+        return self._algorithm.generation
+
+    @property
+    def finished(self) -> bool:
+        return self._algorithm.generation > self.setup.generations
+
+    @property
+    def evaluation_key(self) -> tuple[Any, ...]:
+        """Programs with equal keys may share one evaluation batch."""
+        return (self.setup.family, self.family.evaluation_key(self.family_params))
+
+    def ask(self) -> list[Any]:
+        """The genomes to evaluate this generation (family values), in genome-id order."""
+        self._asked = self._algorithm.ask()
+        self._asked_data = None
+        return [ind.genome for ind in self._asked]
+
+    def asked_data(self) -> list[bytes]:
+        """The asked genomes as the family's bytes (for sending to workers and storing)."""
+        if self._asked_data is None:
+            encode, p = self.family.encode, self.family_params
+            self._asked_data = [encode(ind.genome, p) for ind in self._asked]
+        return self._asked_data
+
+    def tell(self, metrics: Sequence[Metrics]) -> GenerationRecord:
+        """Finish the generation with the metrics of the asked genomes (same order)."""
+        data = self.asked_data()
+        outcome = self._algorithm.tell(metrics)
+        genomes = tuple(
+            GenomeRecord(
+                genome_id=ind.genome_id,
+                local_id=ind.local_id,
+                parent_id=ind.parent_id,
+                lineage_id=ind.lineage_id,
+                birth_generation=ind.birth_generation,
+                operator=ind.operator,
+                data=blob,
+                metrics=ind.metrics or {},
+            )
+            for ind, blob in zip(outcome.new, data, strict=True)
+        )
+        state = self._algorithm.state()
+        self._members.update((g.genome_id, g) for g in genomes)
+        keep = self._algorithm.required_members(state)
+        self._members = {gid: self._members[gid] for gid in keep}
+        self._last_generation = outcome.generation
+        self._asked = []
+        self._asked_data = None
+        return GenerationRecord(
+            run_id=self.setup.run_id,
+            generation=outcome.generation,
+            genomes=genomes,
+            population=outcome.population,
+            front=outcome.front,
+            best_genome_id=outcome.best_id,
+            summary=outcome.summary,
+            checkpoint=state,
+        )
+
+    def snapshot(self) -> Snapshot:
+        """The program's state at the current generation boundary."""
+        if self._last_generation is None:
+            return Snapshot(self.setup, None)
+        state = self._algorithm.state()
+        members = tuple(self._members[g] for g in self._algorithm.required_members(state))
+        cp = Checkpoint(self.setup.run_id, self._last_generation, state, members)
+        return Snapshot(self.setup, cp)
+
+
+def _individual(family: Family[Any], params: dict[str, Any], record: GenomeRecord) -> Individual:
+    return Individual(
+        genome_id=record.genome_id,
+        local_id=record.local_id,
+        parent_id=record.parent_id,
+        lineage_id=record.lineage_id,
+        birth_generation=record.birth_generation,
+        operator=record.operator,
+        genome=family.decode(record.data, params),
+        metrics=dict(record.metrics),
+    )

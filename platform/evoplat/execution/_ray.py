@@ -1,0 +1,173 @@
+"""The Ray executor: the only module of evoplat that imports ray.
+
+Without an address it starts a local Ray with one worker per core; with ``--ray-address`` it
+joins an existing cluster (checked for an answer first, so a wrong address fails in seconds
+with one clear line). Work units are Ray tasks on warm worker processes (Ray reuses them, so
+per-process caches such as simulator clients survive between tasks). Ray itself retries tasks
+whose worker died; exceptions raised by the work come back as :class:`TaskFailed`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import socket
+from collections.abc import Sequence
+from typing import Any
+
+from evoplat.errors import ClusterUnavailableError
+from evoplat.execution import _work
+from evoplat.execution._contract import Executor, TaskFailed, Ticket
+
+# Set before ray is imported: no usage reports leave this machine, and Ray stays quiet.
+os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+os.environ.setdefault("RAY_DEDUP_LOGS", "0")
+
+import ray
+from ray.exceptions import (
+    GetTimeoutError,
+    RayError,
+    RayTaskError,
+    TaskCancelledError,
+)
+
+log = logging.getLogger(__name__)
+
+_SYSTEM_RETRIES = 3
+
+
+@ray.remote(num_cpus=1, max_retries=_SYSTEM_RETRIES)
+def _evaluate(family_ref: str, params: dict[str, Any], data: list[bytes]) -> Any:
+    return _work.evaluate_genomes(family_ref, params, data)
+
+
+@ray.remote(num_cpus=1, max_retries=_SYSTEM_RETRIES)
+def _advance(snapshots: list[Any], generations: int) -> Any:
+    return _work.advance_runs(snapshots, generations)
+
+
+@ray.remote(num_cpus=1, max_retries=_SYSTEM_RETRIES)
+def _probe(family_ref: str, params: dict[str, Any], batch: int) -> float:
+    return _work.probe_cost(family_ref, params, batch)
+
+
+_REMOTE = {"evaluate": _evaluate, "advance": _advance, "probe": _probe}
+
+
+class RayExecutor(Executor):
+    """Work units as Ray tasks (see the module docstring).
+
+    Args:
+        address: an existing cluster (``host:port`` of its head, or ``ray://...``); ``None``
+            starts a local Ray.
+        num_cpus: workers of a local Ray (default: the number of cores).
+    """
+
+    def __init__(self, address: str | None = None, num_cpus: int | None = None):
+        self._owns = False
+        self._refs: dict[int, Any] = {}
+        if not ray.is_initialized():
+            if address:
+                _check_reachable(address)
+            try:
+                if address:
+                    ray.init(address=address, logging_level=logging.WARNING, log_to_driver=False)
+                else:
+                    ray.init(
+                        num_cpus=num_cpus or os.cpu_count() or 1,
+                        include_dashboard=False,
+                        logging_level=logging.WARNING,
+                        log_to_driver=False,
+                    )
+            except Exception as exc:  # Ray raises many kinds; all mean "no cluster"
+                where = f"at {address}" if address else "locally"
+                first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+                raise ClusterUnavailableError(
+                    f"cannot start or reach Ray {where}: {first}"
+                ) from None
+            self._owns = True
+        self._address = address
+
+    @property
+    def workers(self) -> int:
+        try:
+            return max(1, int(ray.cluster_resources().get("CPU", 1)))
+        except RayError:
+            return 1
+
+    @property
+    def description(self) -> str:
+        where = f"Ray cluster at {self._address}" if self._address else "local Ray"
+        return f"{where} with {self.workers} workers"
+
+    def submit(self, ticket: Ticket) -> Ticket:
+        self._refs[ticket.id] = _REMOTE[ticket.kind].remote(*ticket.args)
+        return ticket
+
+    def wait(self, tickets: Sequence[Ticket], timeout: float | None) -> list[Ticket]:
+        if not tickets:
+            return []
+        by_ref = {self._refs[t.id]: t for t in tickets}
+        refs = list(by_ref)
+        ready, _ = ray.wait(refs, num_returns=1, timeout=timeout)
+        if not ready:
+            return []
+        ready, _ = ray.wait(refs, num_returns=len(refs), timeout=0)
+        return [by_ref[r] for r in ready]
+
+    def result(self, ticket: Ticket) -> Any:
+        ref = self._refs.pop(ticket.id)
+        try:
+            return ray.get(ref)
+        except RayTaskError as exc:
+            cause = exc.cause if exc.cause is not None else exc
+            worker = f"{getattr(exc, 'ip', '?')}:{getattr(exc, 'pid', '?')}"
+            raise TaskFailed(_one_line(cause), worker) from None
+        except (TaskCancelledError, GetTimeoutError) as exc:
+            raise TaskFailed(_one_line(exc), system=True) from None
+        except RayError as exc:  # worker or node died after Ray's own retries
+            raise TaskFailed(_one_line(exc), system=True) from None
+
+    def cancel(self, tickets: Sequence[Ticket]) -> None:
+        for t in tickets:
+            ref = self._refs.pop(t.id, None)
+            if ref is not None:
+                with contextlib.suppress(RayError):
+                    ray.cancel(ref)
+
+    def close(self) -> None:
+        self._refs.clear()
+        if self._owns and ray.is_initialized():
+            ray.shutdown()
+            self._owns = False
+
+
+def _check_reachable(address: str) -> None:
+    """Fail fast (3 s) when nothing listens at a ``host:port`` cluster address."""
+    if address in ("auto", "local") or address.startswith("ray://"):
+        target = address.removeprefix("ray://")
+        if address in ("auto", "local"):
+            return
+    else:
+        target = address
+    host, sep, port = target.rpartition(":")
+    if not sep or not port.isdigit():
+        raise ClusterUnavailableError(
+            f"--ray-address {address!r}: expected HOST:PORT of a Ray head (e.g. 127.0.0.1:6379)"
+        )
+    try:
+        with socket.create_connection((host, int(port)), timeout=3.0):
+            pass
+    except OSError as exc:
+        raise ClusterUnavailableError(
+            f"no Ray cluster answers at {address} ({exc.strerror or exc}); start one with "
+            "`ray start --head` or leave out --ray-address to use a local Ray"
+        ) from None
+
+
+def _one_line(exc: BaseException) -> str:
+    lines = [line for line in str(exc).strip().splitlines() if line.strip()]
+    text = lines[-1] if lines else ""
+    name = type(exc).__name__
+    return text if text.startswith(name) else f"{name}: {text}".rstrip(": ")

@@ -1,0 +1,104 @@
+"""The work units every executor runs: plain functions, no Ray, no store.
+
+* :func:`evaluate_genomes` - evaluate a chunk of one generation (costly families).
+* :func:`advance_runs` - run several generations of several runs, evaluating the runs' genomes
+  together in lockstep batches (cheap families, where a Ray round trip per generation would
+  cost more than the generation).
+* :func:`probe_cost` - measure what one evaluation batch costs, to choose between them.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from evoplat.algorithms import DefaultStream
+from evoplat.execution._program import RunProgram, Snapshot
+from evoplat.families import Metrics, evaluate, load_family
+from evoplat.records import GenerationRecord
+
+
+def worker_name() -> str:
+    """``host:pid`` of the process running a task."""
+    return f"{socket.gethostname()}:{os.getpid()}"
+
+
+@dataclass(frozen=True)
+class EvaluationResult:
+    """Metrics of a chunk, in order, and what it cost."""
+
+    metrics: list[Metrics]
+    seconds: float
+    worker: str
+
+
+@dataclass(frozen=True)
+class SegmentResult:
+    """What :func:`advance_runs` made for one run."""
+
+    run_id: int
+    records: list[GenerationRecord]
+    snapshot: Snapshot
+    seconds: float
+
+
+def evaluate_genomes(
+    family_ref: str, params: dict[str, Any], data: Sequence[bytes]
+) -> EvaluationResult:
+    """Decode and evaluate genomes given as the family's bytes."""
+    start = time.perf_counter()
+    family = load_family(family_ref)
+    genomes = [family.decode(blob, params) for blob in data]
+    metrics = evaluate(family, genomes, params)
+    return EvaluationResult(metrics, time.perf_counter() - start, worker_name())
+
+
+def advance_runs(snapshots: Sequence[Snapshot], generations: int) -> list[SegmentResult]:
+    """Advance each run by up to ``generations`` generations.
+
+    Runs whose evaluations agree (same family and evaluation parameters) are evaluated in one
+    batch per generation; a genome's metrics never depend on its batch, so this changes speed
+    only.
+    """
+    start = time.perf_counter()
+    programs = [RunProgram.build(s) for s in snapshots]
+    records: dict[int, list[GenerationRecord]] = {p.run_id: [] for p in programs}
+    for _ in range(generations):
+        active = [p for p in programs if not p.finished]
+        if not active:
+            break
+        groups: dict[tuple[Any, ...], list[RunProgram]] = {}
+        for p in active:
+            groups.setdefault(p.evaluation_key, []).append(p)
+        for group in groups.values():
+            asked = [p.ask() for p in group]
+            flat = [g for genomes in asked for g in genomes]
+            head = group[0]
+            metrics = evaluate(head.family, flat, head.family_params)
+            offset = 0
+            for p, genomes in zip(group, asked, strict=True):
+                chunk = metrics[offset : offset + len(genomes)]
+                offset += len(genomes)
+                records[p.run_id].append(p.tell(chunk))
+    seconds = time.perf_counter() - start
+    return [SegmentResult(p.run_id, records[p.run_id], p.snapshot(), seconds) for p in programs]
+
+
+def probe_cost(family_ref: str, params: dict[str, Any], batch: int) -> float:
+    """Seconds one ``evaluate_batch`` of ``batch`` typical genomes takes (after a warm-up)."""
+    family = load_family(family_ref)
+    stream = DefaultStream.seeded(12345)
+    genomes = []
+    for _ in range(max(1, batch)):
+        genome, _ = family.initial(stream, params)
+        for _ in range(3):
+            genome, _ = family.mutate(genome, stream, params)
+        genomes.append(genome)
+    evaluate(family, genomes[:2], params)  # warm-up: imports, caches, simulator clients
+    start = time.perf_counter()
+    evaluate(family, genomes, params)
+    return time.perf_counter() - start

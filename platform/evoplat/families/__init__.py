@@ -1,0 +1,35 @@
+"""The family contract: what a genome family implements, and how the platform finds one.
+
+This is the only part of evoplat that ``evoplat_workers`` may import.
+"""
+
+from __future__ import annotations
+
+from evoplat.errors import EvoplatError, GenomeFormatError, ParamError
+from evoplat.families._contract import (
+    Family,
+    Metrics,
+    MetricSpec,
+    Params,
+    RandomStream,
+    evaluate,
+)
+from evoplat.families._params import ParamSpec, resolve_params
+from evoplat.families._registry import ENTRY_POINT_GROUP, available_families, load_family
+
+__all__ = [
+    "ENTRY_POINT_GROUP",
+    "EvoplatError",
+    "Family",
+    "GenomeFormatError",
+    "MetricSpec",
+    "Metrics",
+    "ParamError",
+    "ParamSpec",
+    "Params",
+    "RandomStream",
+    "available_families",
+    "evaluate",
+    "load_family",
+    "resolve_params",
+]

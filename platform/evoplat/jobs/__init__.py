@@ -1,0 +1,21 @@
+"""Job files: parsing, validation, ``--set`` overrides and sweep expansion."""
+
+from __future__ import annotations
+
+from evoplat.jobs._expand import derive_seed, expand, grid_points, resolve_point
+from evoplat.jobs._overrides import apply_overrides, parse_value
+from evoplat.jobs._spec import EXECUTION_PARAMS, EXPERIMENT_PARAMS, JobSpec, load_job, parse_job
+
+__all__ = [
+    "EXECUTION_PARAMS",
+    "EXPERIMENT_PARAMS",
+    "JobSpec",
+    "apply_overrides",
+    "derive_seed",
+    "expand",
+    "grid_points",
+    "load_job",
+    "parse_job",
+    "parse_value",
+    "resolve_point",
+]

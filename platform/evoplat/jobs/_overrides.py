@@ -1,0 +1,69 @@
+"""``--set KEY=VALUE`` overrides of a job document.
+
+KEY is a dotted path (``family.segments``, ``experiment.replicates``, ``sweep.family.p_cc``);
+VALUE is a TOML value (``5``, ``0.2``, ``true``, ``[1, 2]``, ``"move"``), or a bare word taken as
+a string (``family.morphology_mutation=jump``). Setting a key that the sweep varies removes it
+from the sweep: the override wins.
+"""
+
+from __future__ import annotations
+
+import copy
+import tomllib
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+from evoplat.errors import JobFileError
+
+_TABLES = ("experiment", "family", "algorithm", "sweep", "execution")
+
+
+def parse_value(text: str) -> Any:
+    """A TOML value, or the text itself when it is not one."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def apply_overrides(
+    document: Mapping[str, Any], overrides: Sequence[str], source: str
+) -> dict[str, Any]:
+    """A copy of ``document`` with every override applied (and the sweep table flattened)."""
+    doc = copy.deepcopy(dict(document))
+    if isinstance(doc.get("sweep"), dict):
+        doc["sweep"] = dict(_flat(doc["sweep"]))
+    for item in overrides:
+        key, sep, raw = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise JobFileError(
+                f"{source} (--set {item})", "expected KEY=VALUE, e.g. family.segments=5"
+            )
+        table, _, rest = key.partition(".")
+        if table not in _TABLES or not rest:
+            raise JobFileError(
+                f"{source} (--set {item})",
+                "the key must start with a table: " + ", ".join(t + "." for t in _TABLES),
+                key=key,
+            )
+        value = parse_value(raw.strip())
+        target = doc.setdefault(table, {})
+        if not isinstance(target, dict):
+            raise JobFileError(source, f"must be a table ([{table}])", key=table)
+        target[rest] = value
+        if table != "sweep":
+            sweep = doc.get("sweep")
+            if isinstance(sweep, dict):
+                sweep.pop(key, None)
+    return doc
+
+
+def _flat(table: Mapping[str, Any], prefix: str = "") -> list[tuple[str, Any]]:
+    items: list[tuple[str, Any]] = []
+    for key, value in table.items():
+        if isinstance(value, dict):
+            items.extend(_flat(value, f"{prefix}{key}."))
+        else:
+            items.append((f"{prefix}{key}", value))
+    return items

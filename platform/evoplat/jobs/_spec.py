@@ -1,0 +1,288 @@
+"""Job files: TOML in, a validated :class:`JobSpec` out.
+
+A job file has the tables ``[experiment]``, ``[family]``, ``[algorithm]`` and optionally
+``[sweep]`` and ``[execution]``; see docs/job-files.md. Every error names the file, the dotted
+key and what was expected, and is raised before anything is written anywhere.
+"""
+
+from __future__ import annotations
+
+import copy
+import tomllib
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from evoplat.algorithms import RNG_MODES, Algorithm, load_algorithm
+from evoplat.errors import JobFileError, NotFoundError, ParamError
+from evoplat.families import Family, ParamSpec, load_family, resolve_params
+from evoplat.jobs._overrides import apply_overrides
+
+TABLES = ("experiment", "family", "algorithm", "sweep", "execution")
+
+EXPERIMENT_PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec("name", "str", None, "the experiment's name (unique in a database)"),
+    ParamSpec("description", "str", "", "free text"),
+    ParamSpec(
+        "seed",
+        "int",
+        0,
+        "run seeds are derived from it, the grid point and the replicate",
+        minimum=0,
+        maximum=2**63 - 1,
+    ),
+    ParamSpec("replicates", "int", 1, "runs per grid point", minimum=1, maximum=100_000),
+    ParamSpec(
+        "generations",
+        "int",
+        None,
+        "generations per run after the initial population",
+        minimum=0,
+        maximum=10_000_000,
+    ),
+    ParamSpec("rng", "str", "default", "random stream: default or evs-legacy", choices=RNG_MODES),
+    ParamSpec(
+        "seeds",
+        "int_list",
+        None,
+        "explicit run seeds, one run per seed per grid point (instead of replicates)",
+        minimum=0,
+        maximum=2**63 - 1,
+        nullable=True,
+    ),
+)
+
+EXECUTION_PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec(
+        "unit",
+        "str",
+        "auto",
+        "what a Ray task does: auto (chosen from measured evaluation cost), generation "
+        "(evaluate part of one generation), segment (run several generations of several runs)",
+        choices=("auto", "generation", "segment"),
+    ),
+    ParamSpec(
+        "task_seconds",
+        "float",
+        1.0,
+        "target duration of one Ray task",
+        minimum=0.001,
+        maximum=3600.0,
+    ),
+    ParamSpec(
+        "max_attempts",
+        "int",
+        3,
+        "tries per evaluation task before the run fails",
+        minimum=1,
+        maximum=100,
+    ),
+)
+
+SWEEPABLE = ("family", "algorithm", "experiment.generations")
+
+
+@dataclass(frozen=True)
+class JobSpec:
+    """A validated job.
+
+    Attributes:
+        source: where it came from (a path, for messages).
+        experiment: the resolved ``[experiment]`` table.
+        family: the ``[family]`` table as written (``name`` plus overrides), not yet resolved.
+        algorithm: the ``[algorithm]`` table as written.
+        sweep: dotted key -> list of values, in file order.
+        execution: the resolved ``[execution]`` table.
+        document: the whole job after overrides (stored with the experiment).
+    """
+
+    source: str
+    experiment: dict[str, Any]
+    family: dict[str, Any]
+    algorithm: dict[str, Any]
+    sweep: dict[str, list[Any]]
+    execution: dict[str, Any]
+    document: dict[str, Any]
+
+    @property
+    def name(self) -> str:
+        return str(self.experiment["name"])
+
+    def renamed(self, name: str) -> JobSpec:
+        """The same job under another experiment name."""
+        _check_name(self.source, name)
+        doc = copy.deepcopy(self.document)
+        doc["experiment"]["name"] = name
+        exp = dict(self.experiment, name=name)
+        return JobSpec(
+            self.source, exp, self.family, self.algorithm, self.sweep, self.execution, doc
+        )
+
+
+def load_job(path: str | Path, overrides: Sequence[str] = ()) -> JobSpec:
+    """Read and validate a job file with ``--set key=value`` overrides.
+
+    Raises:
+        JobFileError: naming the file, the key and what was expected.
+    """
+    source = str(path)
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise JobFileError(source, "no such file") from None
+    except IsADirectoryError:
+        raise JobFileError(source, "is a directory, not a job file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise JobFileError(source, f"cannot read: {exc}") from None
+    return parse_job(text, source, overrides)
+
+
+def parse_job(text: str, source: str = "<job>", overrides: Sequence[str] = ()) -> JobSpec:
+    """Validate a job given as TOML text (see :func:`load_job`)."""
+    try:
+        document = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise JobFileError(source, f"not valid TOML: {exc}") from None
+    document = apply_overrides(document, overrides, source)
+    return validate_document(document, source)
+
+
+def validate_document(document: Mapping[str, Any], source: str) -> JobSpec:
+    """Validate a parsed job document."""
+    for key, value in document.items():
+        if key not in TABLES:
+            raise JobFileError(
+                source, f"unknown table (expected one of: {', '.join(TABLES)})", key=key
+            )
+        if not isinstance(value, dict):
+            raise JobFileError(source, f"must be a table ([{key}])", key=key)
+    for key in ("experiment", "family", "algorithm"):
+        if key not in document:
+            raise JobFileError(source, f"missing table [{key}]", key=key)
+
+    experiment = _resolve_table(EXPERIMENT_PARAMS, document["experiment"], source, "experiment")
+    for key in ("name", "generations"):
+        if experiment[key] is None:
+            raise JobFileError(source, "required", key=f"experiment.{key}")
+    _check_name(source, experiment["name"])
+    if experiment["seeds"] is not None:
+        if not experiment["seeds"]:
+            raise JobFileError(source, "must list at least one seed", key="experiment.seeds")
+        if "replicates" in document["experiment"] and document["experiment"]["replicates"] != len(
+            experiment["seeds"]
+        ):
+            raise JobFileError(
+                source,
+                "replicates must equal the number of seeds, or be left out",
+                key="experiment.replicates",
+            )
+        experiment["replicates"] = len(experiment["seeds"])
+    if experiment["rng"] == "evs-legacy" and any(s >= 2**32 for s in experiment["seeds"] or ()):
+        raise JobFileError(
+            source, "evs-legacy seeds must be below 2**32 (MT19937)", key="experiment.seeds"
+        )
+
+    family_table = dict(document["family"])
+    family = _family(family_table, source)
+    algorithm_table = dict(document["algorithm"])
+    algorithm = _algorithm(algorithm_table, source)
+    execution = _resolve_table(EXECUTION_PARAMS, document.get("execution", {}), source, "execution")
+
+    sweep = _sweep(document.get("sweep", {}), source)
+    spec = JobSpec(
+        source=source,
+        experiment=experiment,
+        family=family_table,
+        algorithm=algorithm_table,
+        sweep=sweep,
+        execution=execution,
+        document=copy.deepcopy(dict(document)),
+    )
+    # Resolve every grid point now, so that a bad combination fails before anything is created.
+    from evoplat.jobs._expand import grid_points, resolve_point
+
+    for point in grid_points(spec):
+        resolve_point(spec, point, family, algorithm)
+    return spec
+
+
+def _check_name(source: str, name: str) -> None:
+    if not name.strip() or len(name) > 200 or any(ord(ch) < 32 for ch in name):
+        raise JobFileError(
+            source,
+            "expected a non-empty name of at most 200 printable characters",
+            key="experiment.name",
+        )
+    if name.isdigit():
+        raise JobFileError(
+            source, "a name must not be all digits (digits mean an id)", key="experiment.name"
+        )
+
+
+def _resolve_table(
+    specs: Sequence[ParamSpec], table: Mapping[str, Any], source: str, prefix: str
+) -> dict[str, Any]:
+    try:
+        return resolve_params(specs, table)
+    except ParamError as exc:
+        raise JobFileError(source, exc.detail, key=f"{prefix}.{exc.key}") from None
+
+
+def _family(table: Mapping[str, Any], source: str) -> Family[Any]:
+    name = table.get("name")
+    if not isinstance(name, str) or not name:
+        raise JobFileError(source, 'required: the family\'s name (e.g. "arrowbot")', "family.name")
+    try:
+        return load_family(name)
+    except NotFoundError as exc:
+        raise JobFileError(source, str(exc), key="family.name") from None
+
+
+def _algorithm(table: Mapping[str, Any], source: str) -> type[Algorithm]:
+    name = table.get("name")
+    if not isinstance(name, str) or not name:
+        raise JobFileError(
+            source, 'required: the algorithm\'s name (e.g. "stochastic-pareto")', "algorithm.name"
+        )
+    try:
+        return load_algorithm(name)
+    except NotFoundError as exc:
+        raise JobFileError(source, str(exc), key="algorithm.name") from None
+
+
+def _sweep(table: Mapping[str, Any], source: str) -> dict[str, list[Any]]:
+    sweep: dict[str, list[Any]] = {}
+    for key, values in _flatten_sweep(table):
+        where = f"sweep.{key}"
+        if not any(key == s or key.startswith(s + ".") for s in SWEEPABLE):
+            raise JobFileError(
+                source,
+                "cannot sweep this key (sweep family.* and algorithm.* parameters, or "
+                "experiment.generations)",
+                key=where,
+            )
+        if key.endswith(".name"):
+            raise JobFileError(
+                source,
+                "cannot sweep a name; write one job file per family or algorithm",
+                key=where,
+            )
+        if not isinstance(values, list):
+            raise JobFileError(source, "expected a list of values", key=where)
+        if not values:
+            raise JobFileError(source, "empty sweep: give at least one value", key=where)
+        sweep[key] = values
+    return sweep
+
+
+def _flatten_sweep(table: Mapping[str, Any], prefix: str = "") -> list[tuple[str, Any]]:
+    """Sweep keys may be written quoted (``"family.x" = [...]``) or as nested tables."""
+    items: list[tuple[str, Any]] = []
+    for key, value in table.items():
+        dotted = f"{prefix}{key}"
+        if isinstance(value, dict):
+            items.extend(_flatten_sweep(value, dotted + "."))
+        else:
+            items.append((dotted, value))
+    return items

@@ -1,0 +1,194 @@
+"""Plain frozen records that cross boundaries: store <-> driver <-> workers.
+
+They hold only JSON-able values and bytes, never ORM rows, so they can be sent to Ray workers
+and returned from the store without surprises.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+RUN_STATUSES = ("queued", "running", "interrupted", "finished", "failed")
+"""Every status a run can have."""
+
+
+@dataclass(frozen=True, slots=True)
+class GenomeRecord:
+    """A genome as stored: once per run, with its provenance and all its metrics.
+
+    Attributes:
+        genome_id: the run's creation index (key together with the run id).
+        local_id: the algorithm's tie-break id (equals ``genome_id`` in the default RNG mode).
+        parent_id: the parent's ``genome_id``, or ``None``.
+        lineage_id: the lineage (for Pareto algorithms: the initial ancestor's genome id).
+        birth_generation: the generation that made it.
+        operator: how it was made.
+        data: the family's compact bytes.
+        metrics: every metric, full precision.
+    """
+
+    genome_id: int
+    local_id: int
+    parent_id: int | None
+    lineage_id: int | None
+    birth_generation: int
+    operator: str
+    data: bytes
+    metrics: dict[str, float]
+
+
+@dataclass(frozen=True)
+class GenerationRecord:
+    """Everything one generation of one run writes, in one transaction.
+
+    Attributes:
+        run_id: the run.
+        generation: the generation's index (0 = the initial population).
+        genomes: the genomes made this generation, in genome-id order.
+        population: the population's genome ids in population order.
+        front: the Pareto front's genome ids in population order.
+        best_genome_id: the generation's best genome.
+        summary: per-generation numbers (``best_error``, ``mu_l1``, ...).
+        checkpoint: the algorithm's state after this generation.
+    """
+
+    run_id: int
+    generation: int
+    genomes: tuple[GenomeRecord, ...]
+    population: tuple[int, ...]
+    front: tuple[int, ...]
+    best_genome_id: int
+    summary: dict[str, float]
+    checkpoint: dict[str, Any]
+
+    @property
+    def children(self) -> int:
+        """Genomes made by variation (the initial population counts as none)."""
+        return len(self.genomes) if self.generation > 0 else 0
+
+
+@dataclass(frozen=True)
+class RunSetup:
+    """What is needed to build a run's program anywhere (driver or worker).
+
+    Attributes:
+        run_id: the run.
+        family: the family reference (entry-point name or ``module:attribute``).
+        family_params: resolved family parameters.
+        algorithm: the algorithm's name.
+        algorithm_params: resolved algorithm parameters.
+        seed: the run seed.
+        rng: the RNG mode.
+        generations: the last generation to make (the initial population is generation 0).
+    """
+
+    run_id: int
+    family: str
+    family_params: dict[str, Any]
+    algorithm: str
+    algorithm_params: dict[str, Any]
+    seed: int
+    rng: str
+    generations: int
+
+
+@dataclass(frozen=True)
+class Checkpoint:
+    """A run's state after its last recorded generation, with the genomes it refers to."""
+
+    run_id: int
+    generation: int
+    state: dict[str, Any]
+    members: tuple[GenomeRecord, ...] = ()
+
+
+@dataclass(frozen=True)
+class NewRun:
+    """A run to create: its place in the sweep, its seed and its full parameters."""
+
+    point_index: int
+    replicate: int
+    seed: int
+    params: dict[str, Any]
+    point: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class NewExperiment:
+    """An experiment to create with all its runs (status ``queued``)."""
+
+    name: str
+    spec: dict[str, Any]
+    job_file: str | None
+    code_version: str
+    seed: int
+    runs: tuple[NewRun, ...]
+
+
+@dataclass(frozen=True)
+class ExperimentRecord:
+    """A stored experiment."""
+
+    id: int
+    name: str
+    spec: dict[str, Any]
+    job_file: str | None
+    code_version: str
+    seed: int
+    created_at: float
+    run_counts: dict[str, int] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class RunRecord:
+    """A stored run with its progress.
+
+    ``generation`` is the last recorded generation (``None`` before generation 0 is written);
+    ``summary`` is that generation's summary.
+    """
+
+    id: int
+    experiment_id: int
+    experiment: str
+    point_index: int
+    replicate: int
+    seed: int
+    params: dict[str, Any]
+    point: dict[str, Any]
+    status: str
+    generation: int | None
+    generations: int
+    lease_owner: str | None
+    lease_expires_at: float | None
+    heartbeat_at: float | None
+    started_at: float | None
+    finished_at: float | None
+    error: str | None
+    summary: dict[str, float] | None = None
+
+    def setup(self) -> RunSetup:
+        """The program setup for this run."""
+        p = self.params
+        return RunSetup(
+            run_id=self.id,
+            family=p["family"]["name"],
+            family_params={k: v for k, v in p["family"].items() if k != "name"},
+            algorithm=p["algorithm"]["name"],
+            algorithm_params={k: v for k, v in p["algorithm"].items() if k != "name"},
+            seed=self.seed,
+            rng=p["experiment"]["rng"],
+            generations=self.generations,
+        )
+
+
+@dataclass(frozen=True)
+class FailureRecord:
+    """One failed evaluation attempt."""
+
+    run_id: int
+    generation: int | None
+    genome_id: int | None
+    attempt: int
+    worker: str
+    error: str

@@ -1,0 +1,26 @@
+"""The run database: the store contract and its SQLAlchemy implementation (SQLite, Postgres).
+
+Only this package (and ``migrations/env.py``) imports SQLAlchemy and Alembic.
+"""
+
+from __future__ import annotations
+
+from evoplat.store._contract import TABLE_COLUMNS, Store, StoreReader, TableName
+from evoplat.store._sql import SqlStore, dumps, loads, open_store
+from evoplat.store._url import DEFAULT_URL, ENV_VAR, mask_url, resolve_url, sqlite_path
+
+__all__ = [
+    "DEFAULT_URL",
+    "ENV_VAR",
+    "TABLE_COLUMNS",
+    "SqlStore",
+    "Store",
+    "StoreReader",
+    "TableName",
+    "dumps",
+    "loads",
+    "mask_url",
+    "open_store",
+    "resolve_url",
+    "sqlite_path",
+]

@@ -1,0 +1,182 @@
+"""The store contract: what the driver, the CLI and the analysis API may ask of a run database.
+
+Guarantees every implementation gives:
+
+* **Records, not rows.** Every method returns frozen records from :mod:`evoplat.records` or
+  plain tuples; nothing returned changes when the database does.
+* **One transaction per generation.** :meth:`Store.record_generation` writes a generation's new
+  genomes, population, front, summary and checkpoint atomically, and only if the caller still
+  holds the run's lease and the generation is the next one (never a duplicate, never a gap).
+* **Leases.** A run is worked by the driver whose owner string holds its lease.
+  :meth:`Store.claim_runs` hands each claimable run to exactly one caller, even when several
+  drivers claim at once (Postgres: ``SELECT ... FOR UPDATE SKIP LOCKED``; SQLite: the write
+  lock of ``BEGIN IMMEDIATE``).
+* **Consistent reads.** :meth:`Store.snapshot` reads in one transaction, so a reader never sees
+  a half-written generation, even while a run writes.
+* **Thread use.** A store may be shared by threads (each call takes its own connection).
+
+Errors: :class:`~evoplat.errors.NotFoundError` for unknown experiments, runs or genomes;
+:class:`~evoplat.errors.InputError` for a duplicate experiment name;
+:class:`~evoplat.errors.LeaseLostError` when the caller no longer holds a run;
+:class:`~evoplat.errors.DatabaseUnavailableError` when the database cannot be reached.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import AbstractContextManager
+from typing import Literal
+
+from evoplat.records import (
+    Checkpoint,
+    ExperimentRecord,
+    FailureRecord,
+    GenerationRecord,
+    GenomeRecord,
+    NewExperiment,
+    RunRecord,
+)
+
+TableName = Literal["runs", "generations", "genomes", "population", "fronts", "failures"]
+"""The tables a reader can stream (the export's file names)."""
+
+TABLE_COLUMNS: dict[str, tuple[str, ...]] = {
+    "generations": (
+        "run_id",
+        "generation",
+        "population_size",
+        "front_size",
+        "children",
+        "best_genome_id",
+        "summary",
+    ),
+    "genomes": (
+        "run_id",
+        "genome_id",
+        "local_id",
+        "parent_id",
+        "lineage_id",
+        "birth_generation",
+        "operator",
+        "data",
+        "metrics",
+    ),
+    "population": ("run_id", "generation", "position", "genome_id", "in_front"),
+    "fronts": ("run_id", "generation", "position", "population_position", "genome_id"),
+    "failures": ("run_id", "generation", "genome_id", "attempt", "worker", "error", "created_at"),
+}
+"""Columns of :meth:`StoreReader.rows` per table; ``summary`` and ``metrics`` are JSON text."""
+
+
+class StoreReader(ABC):
+    """Read access; on a snapshot every call sees the same committed state."""
+
+    @abstractmethod
+    def experiment(self, ref: str | int) -> ExperimentRecord:
+        """The experiment with this id (an int or a string of digits) or name."""
+
+    @abstractmethod
+    def experiments(self) -> list[ExperimentRecord]:
+        """Every experiment, oldest first, with run counts per status."""
+
+    @abstractmethod
+    def runs(
+        self, experiment_id: int | None = None, statuses: Sequence[str] | None = None
+    ) -> list[RunRecord]:
+        """Runs (of one experiment, with some statuses), by id, each with its last summary."""
+
+    @abstractmethod
+    def run(self, run_id: int) -> RunRecord:
+        """One run."""
+
+    @abstractmethod
+    def rows(self, table: TableName, run_ids: Sequence[int]) -> Iterator[tuple[object, ...]]:
+        """Stream a table's rows for some runs (columns: :data:`TABLE_COLUMNS`), ordered by run
+        and then by the table's key."""
+
+    @abstractmethod
+    def genomes(self, run_id: int, genome_ids: Sequence[int]) -> list[GenomeRecord]:
+        """Some genomes of a run, in the order asked; raises NotFoundError for a missing one."""
+
+    @abstractmethod
+    def ancestry(self, run_id: int, genome_id: int) -> list[GenomeRecord]:
+        """The genome and its ancestors, child first (one recursive query)."""
+
+    @abstractmethod
+    def checkpoint(self, run_id: int) -> Checkpoint | None:
+        """The run's latest checkpoint (without members), or ``None`` before generation 0."""
+
+
+class Store(StoreReader):
+    """A run database. Implementations: :class:`evoplat.store.SqlStore` (SQLite, Postgres)."""
+
+    url: str
+    """The database URL with any password masked (safe to print)."""
+
+    @abstractmethod
+    def snapshot(self) -> AbstractContextManager[StoreReader]:
+        """A reader whose calls all see one consistent state."""
+
+    @abstractmethod
+    def create_experiment(self, experiment: NewExperiment) -> ExperimentRecord:
+        """Create an experiment and all its runs (``queued``) in one transaction."""
+
+    @abstractmethod
+    def claim_runs(
+        self,
+        owner: str,
+        *,
+        limit: int,
+        lease_seconds: float,
+        statuses: Sequence[str] = ("queued",),
+        experiment_id: int | None = None,
+        expired: bool = False,
+        takeover: Sequence[str] = (),
+    ) -> list[RunRecord]:
+        """Claim up to ``limit`` runs for ``owner`` and set them ``running`` under a lease.
+
+        Claimable: runs with one of ``statuses``; with ``expired``, ``running`` runs whose lease
+        has expired; and ``running`` runs held by an owner in ``takeover`` (holders known to
+        be dead). Each run goes to exactly one claimer.
+        """
+
+    @abstractmethod
+    def renew_leases(self, owner: str, run_ids: Sequence[int], lease_seconds: float) -> set[int]:
+        """Extend the leases ``owner`` holds; returns the ids it still holds."""
+
+    @abstractmethod
+    def record_generation(self, owner: str, record: GenerationRecord, lease_seconds: float) -> None:
+        """Write one generation atomically (and extend the lease).
+
+        Raises:
+            LeaseLostError: ``owner`` does not hold the run, or the generation is not the
+                run's next one; nothing is written.
+        """
+
+    @abstractmethod
+    def finish_run(self, owner: str, run_id: int) -> None:
+        """Mark a held run ``finished`` and release it."""
+
+    @abstractmethod
+    def fail_run(self, owner: str, run_id: int, error: str) -> None:
+        """Mark a held run ``failed`` with an error message and release it."""
+
+    @abstractmethod
+    def release_runs(self, owner: str, run_ids: Sequence[int], status: str) -> None:
+        """Release held runs with a new status (``interrupted`` or ``queued``)."""
+
+    @abstractmethod
+    def record_failures(self, failures: Sequence[FailureRecord]) -> None:
+        """Record failed evaluation attempts."""
+
+    @abstractmethod
+    def close(self) -> None:
+        """Release connections."""
+
+    def run_counts(self, experiment_id: int) -> Mapping[str, int]:
+        """Runs of an experiment per status."""
+        counts: dict[str, int] = {}
+        for run in self.runs(experiment_id):
+            counts[run.status] = counts.get(run.status, 0) + 1
+        return counts

@@ -1,0 +1,749 @@
+"""The SQLAlchemy store, for SQLite (the default) and Postgres.
+
+SQLite: WAL journal (readers never block the writer), ``synchronous = NORMAL`` (a committed
+generation survives the writer being killed; on power loss the last commits may be lost, never
+half of one), a 30 s busy timeout, and ``BEGIN IMMEDIATE`` for writes so that writers queue on
+the lock instead of failing. Postgres: claims use ``FOR UPDATE SKIP LOCKED``; snapshots read at
+``REPEATABLE READ``.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from typing import Any
+
+from sqlalchemy import (
+    Connection,
+    Engine,
+    and_,
+    bindparam,
+    create_engine,
+    event,
+    func,
+    or_,
+    select,
+    text,
+    update,
+)
+from sqlalchemy.dialects.postgresql import insert as pg_insert
+from sqlalchemy.dialects.sqlite import insert as sqlite_insert
+from sqlalchemy.exc import IntegrityError, OperationalError
+from sqlalchemy.pool import NullPool
+
+from evoplat.errors import (
+    DatabaseUnavailableError,
+    InputError,
+    LeaseLostError,
+    NotFoundError,
+    SchemaMismatchError,
+)
+from evoplat.records import (
+    Checkpoint,
+    ExperimentRecord,
+    FailureRecord,
+    GenerationRecord,
+    GenomeRecord,
+    NewExperiment,
+    RunRecord,
+)
+from evoplat.store._contract import Store, StoreReader, TableName
+from evoplat.store._models import (
+    CheckpointRow,
+    EvaluationFailure,
+    Experiment,
+    Generation,
+    Genome,
+    PopulationMember,
+    Run,
+)
+from evoplat.store._schema import mismatch_message, schema_state, upgrade
+from evoplat.store._url import mask_url, resolve_url
+
+log = logging.getLogger(__name__)
+
+_experiments = Experiment.__table__
+_runs = Run.__table__
+_genomes = Genome.__table__
+_population = PopulationMember.__table__
+_generations = Generation.__table__
+_checkpoints = CheckpointRow.__table__
+_failures = EvaluationFailure.__table__
+
+_ROW_BATCH = 5000
+
+
+def dumps(value: Any) -> str:
+    """JSON text as stored (floats round-trip exactly; infinities as JSON5-style words)."""
+    return json.dumps(value, separators=(",", ":"), allow_nan=True)
+
+
+def loads(value: str | None) -> Any:
+    return None if value is None else json.loads(value)
+
+
+def open_store(db: str | None = None, *, initialize: bool = True) -> SqlStore:
+    """Open the run database ``db`` (see :func:`resolve_url`) and check its schema.
+
+    An empty database (a new SQLite file, a Postgres database without tables) is brought to the
+    current schema when ``initialize`` is true; a database at another revision is refused.
+
+    Raises:
+        DatabaseUnavailableError: the database cannot be reached.
+        SchemaMismatchError: the database is at another schema revision.
+    """
+    store = SqlStore(resolve_url(db))
+    try:
+        store.check_schema(initialize=initialize)
+    except BaseException:
+        store.close()
+        raise
+    return store
+
+
+class SqlStore(Store):
+    """The :class:`Store` contract on SQLAlchemy (SQLite or Postgres)."""
+
+    def __init__(self, url: str):
+        self._raw_url = url
+        self.url = mask_url(url)
+        self.dialect = url.split(":", 1)[0].split("+", 1)[0]
+        self._engine = self._make_engine(write=True)
+        self._read_engine = self._make_engine(write=False) if self.is_sqlite else self._engine
+
+    @property
+    def is_sqlite(self) -> bool:
+        return self.dialect == "sqlite"
+
+    # -- engines -----------------------------------------------------------------------------
+
+    def _make_engine(self, *, write: bool) -> Engine:
+        if self.is_sqlite:
+            engine = create_engine(
+                self._raw_url, poolclass=NullPool, connect_args={"timeout": 30.0}
+            )
+            begin = "BEGIN IMMEDIATE" if write else "BEGIN"
+
+            @event.listens_for(engine, "connect")
+            def _connect(dbapi_conn: Any, _record: Any) -> None:
+                dbapi_conn.isolation_level = None  # evoplat emits BEGIN itself (below)
+                cur = dbapi_conn.cursor()
+                cur.execute("PRAGMA busy_timeout = 30000")
+                cur.execute("PRAGMA journal_mode = WAL")
+                cur.execute("PRAGMA synchronous = NORMAL")
+                cur.execute("PRAGMA foreign_keys = ON")
+                cur.close()
+
+            @event.listens_for(engine, "begin")
+            def _begin(conn: Connection) -> None:
+                conn.exec_driver_sql(begin)
+
+            return engine
+        return create_engine(
+            self._raw_url,
+            pool_size=4,
+            max_overflow=8,
+            pool_pre_ping=True,
+            connect_args={"connect_timeout": 10},
+        )
+
+    @contextmanager
+    def _write(self) -> Iterator[Connection]:
+        try:
+            with self._engine.begin() as conn:
+                yield conn
+        except OperationalError as exc:
+            raise self._unavailable(exc) from exc
+
+    @contextmanager
+    def _read(self) -> Iterator[Connection]:
+        try:
+            with self._read_engine.connect() as conn:
+                if not self.is_sqlite:
+                    conn = conn.execution_options(isolation_level="REPEATABLE READ")
+                with conn.begin():
+                    yield conn
+        except OperationalError as exc:
+            raise self._unavailable(exc) from exc
+
+    def _unavailable(self, exc: OperationalError) -> DatabaseUnavailableError:
+        first = str(exc.orig).strip().splitlines()[0] if exc.orig else str(exc).splitlines()[0]
+        return DatabaseUnavailableError(f"database {self.url}: {first}")
+
+    def close(self) -> None:
+        self._engine.dispose()
+        if self._read_engine is not self._engine:
+            self._read_engine.dispose()
+
+    # -- schema ------------------------------------------------------------------------------
+
+    def check_schema(self, *, initialize: bool) -> None:
+        """Refuse a database at another revision; create the schema in an empty one."""
+        try:
+            with self._engine.begin() as conn:
+                state = schema_state(conn)
+                if state.up_to_date:
+                    return
+                if state.empty and state.current is None and initialize:
+                    log.info("creating the evoplat schema in %s", self.url)
+                    upgrade(conn)
+                    return
+        except OperationalError as exc:
+            raise self._unavailable(exc) from exc
+        raise SchemaMismatchError(mismatch_message(state, self.url))
+
+    def upgrade_schema(self) -> tuple[str | None, str]:
+        """Run every pending migration; returns (revision before, revision after)."""
+        try:
+            with self._engine.begin() as conn:
+                before = schema_state(conn)
+                if before.current is None and not before.empty:
+                    raise SchemaMismatchError(mismatch_message(before, self.url))
+                upgrade(conn)
+                return before.current, schema_state(conn).head
+        except OperationalError as exc:
+            raise self._unavailable(exc) from exc
+
+    def schema(self) -> tuple[str | None, str, bool]:
+        """(current revision, head revision, empty) without changing anything."""
+        try:
+            with self._engine.connect() as conn:
+                state = schema_state(conn)
+        except OperationalError as exc:
+            raise self._unavailable(exc) from exc
+        return state.current, state.head, state.empty
+
+    # -- reading -----------------------------------------------------------------------------
+
+    @contextmanager
+    def snapshot(self) -> Iterator[StoreReader]:
+        with self._read() as conn:
+            yield _Reader(conn)
+
+    def experiment(self, ref: str | int) -> ExperimentRecord:
+        with self.snapshot() as r:
+            return r.experiment(ref)
+
+    def experiments(self) -> list[ExperimentRecord]:
+        with self.snapshot() as r:
+            return r.experiments()
+
+    def runs(
+        self, experiment_id: int | None = None, statuses: Sequence[str] | None = None
+    ) -> list[RunRecord]:
+        with self.snapshot() as r:
+            return r.runs(experiment_id, statuses)
+
+    def run(self, run_id: int) -> RunRecord:
+        with self.snapshot() as r:
+            return r.run(run_id)
+
+    def rows(self, table: TableName, run_ids: Sequence[int]) -> Iterator[tuple[object, ...]]:
+        with self.snapshot() as r:
+            yield from r.rows(table, run_ids)
+
+    def genomes(self, run_id: int, genome_ids: Sequence[int]) -> list[GenomeRecord]:
+        with self.snapshot() as r:
+            return r.genomes(run_id, genome_ids)
+
+    def ancestry(self, run_id: int, genome_id: int) -> list[GenomeRecord]:
+        with self.snapshot() as r:
+            return r.ancestry(run_id, genome_id)
+
+    def checkpoint(self, run_id: int) -> Checkpoint | None:
+        with self.snapshot() as r:
+            return r.checkpoint(run_id)
+
+    # -- writing -----------------------------------------------------------------------------
+
+    def create_experiment(self, experiment: NewExperiment) -> ExperimentRecord:
+        now = time.time()
+        try:
+            with self._write() as conn:
+                exp_id = conn.execute(
+                    _experiments.insert().returning(_experiments.c.id),
+                    {
+                        "name": experiment.name,
+                        "spec": dumps(experiment.spec),
+                        "job_file": experiment.job_file,
+                        "code_version": experiment.code_version,
+                        "seed": experiment.seed,
+                        "created_at": now,
+                    },
+                ).scalar_one()
+                if experiment.runs:
+                    conn.execute(
+                        _runs.insert(),
+                        [
+                            {
+                                "experiment_id": exp_id,
+                                "point_index": r.point_index,
+                                "replicate": r.replicate,
+                                "seed": r.seed,
+                                "params": dumps(r.params),
+                                "point": dumps(r.point),
+                                "status": "queued",
+                                "generation": None,
+                                "generations": r.params["experiment"]["generations"],
+                                "created_at": now,
+                            }
+                            for r in experiment.runs
+                        ],
+                    )
+        except IntegrityError as exc:
+            if "name" in str(exc.orig).lower() or "unique" in str(exc.orig).lower():
+                raise InputError(
+                    f'an experiment named "{experiment.name}" already exists in {self.url} '
+                    "(choose another name with --name, or another --db)"
+                ) from None
+            raise
+        return self.experiment(exp_id)
+
+    def claim_runs(
+        self,
+        owner: str,
+        *,
+        limit: int,
+        lease_seconds: float,
+        statuses: Sequence[str] = ("queued",),
+        experiment_id: int | None = None,
+        expired: bool = False,
+        takeover: Sequence[str] = (),
+    ) -> list[RunRecord]:
+        if limit <= 0:
+            return []
+        now = time.time()
+        conds = [_runs.c.status.in_(list(statuses))] if statuses else []
+        if expired:
+            conds.append(and_(_runs.c.status == "running", _runs.c.lease_expires_at < now))
+        if takeover:
+            conds.append(and_(_runs.c.status == "running", _runs.c.lease_owner.in_(takeover)))
+        if not conds:
+            return []
+        query = select(_runs.c.id).where(or_(*conds)).order_by(_runs.c.id).limit(limit)
+        if experiment_id is not None:
+            query = query.where(_runs.c.experiment_id == experiment_id)
+        if not self.is_sqlite:
+            query = query.with_for_update(skip_locked=True)
+        with self._write() as conn:
+            ids = list(conn.execute(query).scalars())
+            if not ids:
+                return []
+            conn.execute(
+                update(_runs)
+                .where(_runs.c.id.in_(ids))
+                .values(
+                    status="running",
+                    lease_owner=owner,
+                    lease_expires_at=now + lease_seconds,
+                    heartbeat_at=now,
+                    started_at=func.coalesce(_runs.c.started_at, now),
+                    error=None,
+                )
+            )
+            return _Reader(conn).runs_by_ids(ids)
+
+    def renew_leases(self, owner: str, run_ids: Sequence[int], lease_seconds: float) -> set[int]:
+        if not run_ids:
+            return set()
+        now = time.time()
+        held = and_(
+            _runs.c.id.in_(list(run_ids)),
+            _runs.c.lease_owner == owner,
+            _runs.c.status == "running",
+        )
+        with self._write() as conn:
+            conn.execute(
+                update(_runs)
+                .where(held)
+                .values(lease_expires_at=now + lease_seconds, heartbeat_at=now)
+            )
+            return set(conn.execute(select(_runs.c.id).where(held)).scalars())
+
+    def record_generation(self, owner: str, record: GenerationRecord, lease_seconds: float) -> None:
+        now = time.time()
+        run_id, g = record.run_id, record.generation
+        previous = _runs.c.generation.is_(None) if g == 0 else _runs.c.generation == g - 1
+        with self._write() as conn:
+            updated = conn.execute(
+                update(_runs)
+                .where(
+                    _runs.c.id == run_id,
+                    _runs.c.lease_owner == owner,
+                    _runs.c.status == "running",
+                    previous,
+                )
+                .values(generation=g, lease_expires_at=now + lease_seconds, heartbeat_at=now)
+            ).rowcount
+            if updated != 1:
+                raise self._lease_problem(conn, owner, run_id, g)
+            if record.genomes:
+                conn.execute(
+                    _genomes.insert(),
+                    [
+                        {
+                            "run_id": run_id,
+                            "genome_id": x.genome_id,
+                            "local_id": x.local_id,
+                            "parent_id": x.parent_id,
+                            "lineage_id": x.lineage_id,
+                            "birth_generation": x.birth_generation,
+                            "operator": x.operator,
+                            "data": x.data,
+                            "metrics": dumps(x.metrics),
+                        }
+                        for x in record.genomes
+                    ],
+                )
+            front_pos = {gid: i for i, gid in enumerate(record.front)}
+            conn.execute(
+                _population.insert(),
+                [
+                    {
+                        "run_id": run_id,
+                        "generation": g,
+                        "position": i,
+                        "genome_id": gid,
+                        "front_position": front_pos.get(gid),
+                    }
+                    for i, gid in enumerate(record.population)
+                ],
+            )
+            conn.execute(
+                _generations.insert(),
+                {
+                    "run_id": run_id,
+                    "generation": g,
+                    "population_size": len(record.population),
+                    "front_size": len(record.front),
+                    "children": record.children,
+                    "best_genome_id": record.best_genome_id,
+                    "summary": dumps(record.summary),
+                    "recorded_at": now,
+                },
+            )
+            conn.execute(
+                self._upsert_checkpoint(),
+                {"run_id": run_id, "generation": g, "state": dumps(record.checkpoint)},
+            )
+
+    def _upsert_checkpoint(self) -> Any:
+        ins = (sqlite_insert if self.is_sqlite else pg_insert)(_checkpoints)
+        return ins.on_conflict_do_update(
+            index_elements=[_checkpoints.c.run_id],
+            set_={"generation": ins.excluded.generation, "state": ins.excluded.state},
+        )
+
+    def _lease_problem(
+        self, conn: Connection, owner: str, run_id: int, generation: int
+    ) -> LeaseLostError:
+        row = conn.execute(
+            select(_runs.c.status, _runs.c.lease_owner, _runs.c.generation).where(
+                _runs.c.id == run_id
+            )
+        ).first()
+        if row is None:
+            return LeaseLostError(f"run {run_id} does not exist")
+        if row.lease_owner != owner or row.status != "running":
+            return LeaseLostError(
+                f"run {run_id} is no longer held by this driver (status {row.status}, "
+                f"held by {row.lease_owner or 'nobody'})"
+            )
+        return LeaseLostError(
+            f"run {run_id}: generation {generation} does not follow the recorded generation "
+            f"{row.generation}"
+        )
+
+    def _set_final(self, owner: str, run_id: int, status: str, error: str | None) -> None:
+        now = time.time()
+        with self._write() as conn:
+            conn.execute(
+                update(_runs)
+                .where(_runs.c.id == run_id, _runs.c.lease_owner == owner)
+                .values(
+                    status=status,
+                    lease_owner=None,
+                    lease_expires_at=None,
+                    finished_at=now,
+                    error=error,
+                )
+            )
+
+    def finish_run(self, owner: str, run_id: int) -> None:
+        self._set_final(owner, run_id, "finished", None)
+
+    def fail_run(self, owner: str, run_id: int, error: str) -> None:
+        self._set_final(owner, run_id, "failed", error)
+
+    def release_runs(self, owner: str, run_ids: Sequence[int], status: str) -> None:
+        if not run_ids:
+            return
+        with self._write() as conn:
+            conn.execute(
+                update(_runs)
+                .where(
+                    _runs.c.id.in_(list(run_ids)),
+                    _runs.c.lease_owner == owner,
+                    _runs.c.status == "running",
+                )
+                .values(status=status, lease_owner=None, lease_expires_at=None)
+            )
+
+    def record_failures(self, failures: Sequence[FailureRecord]) -> None:
+        if not failures:
+            return
+        now = time.time()
+        with self._write() as conn:
+            conn.execute(
+                _failures.insert(),
+                [
+                    {
+                        "run_id": f.run_id,
+                        "generation": f.generation,
+                        "genome_id": f.genome_id,
+                        "attempt": f.attempt,
+                        "worker": f.worker,
+                        "error": f.error,
+                        "created_at": now,
+                    }
+                    for f in failures
+                ],
+            )
+
+    def execute_raw_for_tests(self, sql: str) -> list[tuple[Any, ...]]:
+        """Run one read-only SQL statement (tests and benchmarks only)."""
+        with self._read() as conn:
+            return [tuple(r) for r in conn.execute(text(sql))]
+
+
+class _Reader(StoreReader):
+    """Reads on one open connection (one transaction)."""
+
+    def __init__(self, conn: Connection):
+        self._conn = conn
+
+    def experiment(self, ref: str | int) -> ExperimentRecord:
+        col = _experiments.c
+        if isinstance(ref, int) or (isinstance(ref, str) and ref.isdigit()):
+            row = self._conn.execute(select(_experiments).where(col.id == int(ref))).first()
+            if row is None and isinstance(ref, str):
+                row = self._conn.execute(select(_experiments).where(col.name == ref)).first()
+        else:
+            row = self._conn.execute(select(_experiments).where(col.name == ref)).first()
+        if row is None:
+            raise NotFoundError(f"no experiment {ref!r} (see: evoplat status)")
+        return self._experiment(row)
+
+    def experiments(self) -> list[ExperimentRecord]:
+        rows = self._conn.execute(select(_experiments).order_by(_experiments.c.id)).all()
+        return [self._experiment(r) for r in rows]
+
+    def _experiment(self, row: Any) -> ExperimentRecord:
+        counts = {
+            status: n
+            for status, n in self._conn.execute(
+                select(_runs.c.status, func.count())
+                .where(_runs.c.experiment_id == row.id)
+                .group_by(_runs.c.status)
+            )
+        }
+        return ExperimentRecord(
+            id=row.id,
+            name=row.name,
+            spec=loads(row.spec),
+            job_file=row.job_file,
+            code_version=row.code_version,
+            seed=row.seed,
+            created_at=row.created_at,
+            run_counts=counts,
+        )
+
+    def _run_query(self) -> Any:
+        return (
+            select(_runs, _experiments.c.name.label("experiment_name"), _generations.c.summary)
+            .join(_experiments, _experiments.c.id == _runs.c.experiment_id)
+            .outerjoin(
+                _generations,
+                and_(
+                    _generations.c.run_id == _runs.c.id,
+                    _generations.c.generation == _runs.c.generation,
+                ),
+            )
+            .order_by(_runs.c.id)
+        )
+
+    def runs(
+        self, experiment_id: int | None = None, statuses: Sequence[str] | None = None
+    ) -> list[RunRecord]:
+        query = self._run_query()
+        if experiment_id is not None:
+            query = query.where(_runs.c.experiment_id == experiment_id)
+        if statuses is not None:
+            query = query.where(_runs.c.status.in_(list(statuses)))
+        return [_run(r) for r in self._conn.execute(query)]
+
+    def runs_by_ids(self, ids: Sequence[int]) -> list[RunRecord]:
+        query = self._run_query().where(_runs.c.id.in_(list(ids)))
+        return [_run(r) for r in self._conn.execute(query)]
+
+    def run(self, run_id: int) -> RunRecord:
+        found = self.runs_by_ids([run_id])
+        if not found:
+            raise NotFoundError(f"no run {run_id} (see: evoplat status)")
+        return found[0]
+
+    def rows(self, table: TableName, run_ids: Sequence[int]) -> Iterator[tuple[object, ...]]:
+        for run_id in run_ids:
+            yield from self._rows_of_run(table, run_id)
+
+    def _rows_of_run(self, table: TableName, run_id: int) -> Iterator[tuple[object, ...]]:
+        if table == "generations":
+            c = _generations.c
+            query = (
+                select(
+                    c.run_id,
+                    c.generation,
+                    c.population_size,
+                    c.front_size,
+                    c.children,
+                    c.best_genome_id,
+                    c.summary,
+                )
+                .where(c.run_id == run_id)
+                .order_by(c.generation)
+            )
+        elif table == "genomes":
+            c = _genomes.c
+            query = (
+                select(
+                    c.run_id,
+                    c.genome_id,
+                    c.local_id,
+                    c.parent_id,
+                    c.lineage_id,
+                    c.birth_generation,
+                    c.operator,
+                    c.data,
+                    c.metrics,
+                )
+                .where(c.run_id == run_id)
+                .order_by(c.genome_id)
+            )
+        elif table == "population":
+            c = _population.c
+            query = (
+                select(
+                    c.run_id,
+                    c.generation,
+                    c.position,
+                    c.genome_id,
+                    c.front_position.is_not(None).label("in_front"),
+                )
+                .where(c.run_id == run_id)
+                .order_by(c.generation, c.position)
+            )
+        elif table == "fronts":
+            c = _population.c
+            query = (
+                select(c.run_id, c.generation, c.front_position, c.position, c.genome_id)
+                .where(c.run_id == run_id, c.front_position.is_not(None))
+                .order_by(c.generation, c.front_position)
+            )
+        elif table == "failures":
+            c = _failures.c
+            query = (
+                select(
+                    c.run_id, c.generation, c.genome_id, c.attempt, c.worker, c.error, c.created_at
+                )
+                .where(c.run_id == run_id)
+                .order_by(c.id)
+            )
+        else:
+            raise ValueError(f"unknown table {table!r}")
+        result = self._conn.execution_options(yield_per=_ROW_BATCH).execute(query)
+        for row in result:
+            yield tuple(row)
+
+    def genomes(self, run_id: int, genome_ids: Sequence[int]) -> list[GenomeRecord]:
+        if not genome_ids:
+            return []
+        c = _genomes.c
+        found: dict[int, GenomeRecord] = {}
+        wanted = list(dict.fromkeys(genome_ids))
+        for start in range(0, len(wanted), 500):
+            chunk = wanted[start : start + 500]
+            query = select(_genomes).where(c.run_id == run_id, c.genome_id.in_(chunk))
+            for row in self._conn.execute(query):
+                found[row.genome_id] = _genome(row)
+        missing = [g for g in wanted if g not in found]
+        if missing:
+            raise NotFoundError(f"run {run_id} has no genome {missing[0]}")
+        return [found[g] for g in genome_ids]
+
+    def ancestry(self, run_id: int, genome_id: int) -> list[GenomeRecord]:
+        query = text(
+            """
+            WITH RECURSIVE lineage(run_id, genome_id, parent_id, depth) AS (
+                SELECT run_id, genome_id, parent_id, 0 FROM genomes
+                WHERE run_id = :run_id AND genome_id = :genome_id
+                UNION ALL
+                SELECT g.run_id, g.genome_id, g.parent_id, lineage.depth + 1
+                FROM genomes g JOIN lineage
+                  ON g.run_id = lineage.run_id AND g.genome_id = lineage.parent_id
+            )
+            SELECT g.* FROM lineage JOIN genomes g
+              ON g.run_id = lineage.run_id AND g.genome_id = lineage.genome_id
+            ORDER BY lineage.depth
+            """
+        ).bindparams(bindparam("run_id", run_id), bindparam("genome_id", genome_id))
+        rows = self._conn.execute(query).all()
+        if not rows:
+            raise NotFoundError(f"run {run_id} has no genome {genome_id}")
+        return [_genome(r) for r in rows]
+
+    def checkpoint(self, run_id: int) -> Checkpoint | None:
+        row = self._conn.execute(
+            select(_checkpoints).where(_checkpoints.c.run_id == run_id)
+        ).first()
+        if row is None:
+            return None
+        return Checkpoint(run_id=run_id, generation=row.generation, state=loads(row.state))
+
+
+def _genome(row: Any) -> GenomeRecord:
+    return GenomeRecord(
+        genome_id=row.genome_id,
+        local_id=row.local_id,
+        parent_id=row.parent_id,
+        lineage_id=row.lineage_id,
+        birth_generation=row.birth_generation,
+        operator=row.operator,
+        data=bytes(row.data),
+        metrics=loads(row.metrics),
+    )
+
+
+def _run(row: Any) -> RunRecord:
+    return RunRecord(
+        id=row.id,
+        experiment_id=row.experiment_id,
+        experiment=row.experiment_name,
+        point_index=row.point_index,
+        replicate=row.replicate,
+        seed=row.seed,
+        params=loads(row.params),
+        point=loads(row.point),
+        status=row.status,
+        generation=row.generation,
+        generations=row.generations,
+        lease_owner=row.lease_owner,
+        lease_expires_at=row.lease_expires_at,
+        heartbeat_at=row.heartbeat_at,
+        started_at=row.started_at,
+        finished_at=row.finished_at,
+        error=row.error,
+        summary=loads(row.summary),
+    )

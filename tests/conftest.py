@@ -1,0 +1,105 @@
+"""Shared fixtures: databases (SQLite and Postgres), a small local Ray, job files."""
+
+from __future__ import annotations
+
+import os
+import secrets
+import shutil
+import textwrap
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+POSTGRES_ENV = "EVOPLAT_TEST_POSTGRES_URL"
+
+
+def postgres_base_url() -> str | None:
+    return os.environ.get(POSTGRES_ENV) or None
+
+
+@pytest.fixture
+def sqlite_url(tmp_path: Path) -> str:
+    return f"sqlite:///{tmp_path / 'runs.db'}"
+
+
+@pytest.fixture
+def postgres_url() -> Iterator[str]:
+    """A fresh schema on the test Postgres server, dropped afterwards."""
+    base = postgres_base_url()
+    if base is None:
+        pytest.skip(f"{POSTGRES_ENV} is not set")
+    import sqlalchemy as sa
+
+    schema = f"t_{secrets.token_hex(6)}"
+    engine = sa.create_engine(base)
+    with engine.begin() as conn:
+        conn.execute(sa.text(f'CREATE SCHEMA "{schema}"'))
+    sep = "&" if "?" in base else "?"
+    try:
+        yield f"{base}{sep}options=-csearch_path%3D{schema}"
+    finally:
+        with engine.begin() as conn:
+            conn.execute(sa.text(f'DROP SCHEMA "{schema}" CASCADE'))
+        engine.dispose()
+
+
+@pytest.fixture(params=["sqlite", "postgres"])
+def db_url(request: pytest.FixtureRequest) -> str:
+    """Each test using it runs on SQLite and on Postgres."""
+    if request.param == "sqlite":
+        return str(request.getfixturevalue("sqlite_url"))
+    return str(request.getfixturevalue("postgres_url"))
+
+
+@pytest.fixture(scope="session")
+def ray_cluster() -> Iterator[None]:
+    """One small local Ray for the whole session (2 workers)."""
+    from evoplat.execution import ray_executor
+
+    executor = ray_executor(num_cpus=2)
+    try:
+        yield None
+    finally:
+        executor.close()
+
+
+def write_job(directory: Path, body: str, name: str = "job.toml") -> Path:
+    path = directory / name
+    path.write_text(textwrap.dedent(body).lstrip(), encoding="utf-8")
+    return path
+
+
+SMALL_JOB = """
+[experiment]
+name = "small"
+seed = 7
+replicates = 2
+generations = 12
+
+[family]
+name = "arrowbot"
+segments = 3
+p_morphology = 0.2
+
+[algorithm]
+name = "stochastic-pareto"
+population = 12
+p_cc = 1.0
+
+[sweep]
+"family.p_morphology" = [0.0, 0.2]
+"""
+
+
+@pytest.fixture
+def small_job(tmp_path: Path) -> Path:
+    return write_job(tmp_path, SMALL_JOB)
+
+
+@pytest.fixture
+def evoplat_bin() -> str:
+    path = shutil.which("evoplat", path=str(Path(os.sys.executable).parent))
+    assert path, "the evoplat console script is not installed in this environment"
+    return path

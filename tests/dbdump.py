@@ -1,0 +1,47 @@
+"""Dump a run database's results in a backend- and id-independent form, for equality tests."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from evoplat.store import open_store
+
+
+def dump(url: str, experiment: str | None = None) -> dict[tuple[Any, ...], dict[str, Any]]:
+    """Everything recorded per run, keyed by (experiment name, grid point, replicate).
+
+    Run ids and wall-clock times are left out: they differ between databases that hold the
+    same results.
+    """
+    store = open_store(url, initialize=False)
+    out: dict[tuple[Any, ...], dict[str, Any]] = {}
+    try:
+        with store.snapshot() as reader:
+            exps = [reader.experiment(experiment)] if experiment else reader.experiments()
+            for exp in exps:
+                for run in reader.runs(exp.id):
+                    key = (exp.name, run.point_index, run.replicate)
+                    cp = reader.checkpoint(run.id)
+                    out[key] = {
+                        "seed": run.seed,
+                        "status": run.status,
+                        "generation": run.generation,
+                        "params": run.params,
+                        "genomes": [row[1:] for row in reader.rows("genomes", [run.id])],
+                        "population": [row[1:] for row in reader.rows("population", [run.id])],
+                        "generations": [row[1:] for row in reader.rows("generations", [run.id])],
+                        "checkpoint": None if cp is None else (cp.generation, cp.state),
+                    }
+    finally:
+        store.close()
+    return out
+
+
+def assert_same_results(a: str, b: str, experiment: str | None = None) -> None:
+    """Two databases hold identical results, genome for genome and metric for metric."""
+    da, db = dump(a, experiment), dump(b, experiment)
+    assert da.keys() == db.keys()
+    for key in da:
+        for part in ("seed", "status", "generation", "params", "generations", "population",
+                     "genomes", "checkpoint"):
+            assert da[key][part] == db[key][part], f"{key}: {part} differs"

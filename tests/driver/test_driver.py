@@ -1,0 +1,201 @@
+"""The driver with the inline executor: what it records, leases, failures, stop and resume."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import psutil
+import pytest
+
+from conftest import SMALL_JOB, write_job
+from dbdump import assert_same_results, dump
+from evoplat.driver import Driver, Owner, holder_is_dead, submit
+from evoplat.execution import InlineExecutor
+from evoplat.jobs import load_job
+from evoplat.records import GenerationRecord, RunRecord
+from evoplat.store import SqlStore, open_store
+
+
+class Hook:
+    """A progress sink that can act after the n-th recorded generation."""
+
+    def __init__(self, after: int = -1, action: Any = None):
+        self.after, self.action, self.count = after, action, 0
+        self.records: list[GenerationRecord] = []
+
+    def claimed(self, runs: list[RunRecord]) -> None:
+        pass
+
+    def planned(self, description: str) -> None:
+        self.plan = description
+
+    def recorded(self, record: GenerationRecord, generations: int) -> None:
+        self.count += 1
+        self.records.append(record)
+        if self.count == self.after and self.action is not None:
+            self.action(record)
+
+    def finished(self, run_id: int, status: str) -> None:
+        pass
+
+
+def run_job(url: str, job: Path, overrides: list[str] | None = None, **driver_kw: Any) -> Any:
+    store = open_store(url)
+    try:
+        exp, _ = submit(store, load_job(job, overrides or []))
+        driver = Driver(store, InlineExecutor(), **driver_kw)
+        summary = driver.work(experiment_id=exp.id)
+        return exp, summary
+    finally:
+        store.close()
+
+
+def test_a_sweep_records_everything(db_url: str, small_job: Path) -> None:
+    exp, summary = run_job(db_url, small_job)
+    assert sorted(summary.finished) == [1, 2, 3, 4] or len(summary.finished) == 4
+    store = open_store(db_url)
+    runs = store.runs(exp.id)
+    assert {r.status for r in runs} == {"finished"}
+    assert all(r.generation == 12 and r.lease_owner is None for r in runs)
+    for run in runs:
+        gens = list(store.rows("generations", [run.id]))
+        assert [g[1] for g in gens] == list(range(13))
+        pop: dict[int, list[tuple[int, bool]]] = {}
+        for _, g, _, gid, in_front in store.rows("population", [run.id]):
+            pop.setdefault(g, []).append((gid, in_front))
+        genomes = {row[1]: row for row in store.rows("genomes", [run.id])}
+        assert sorted(genomes) == list(range(len(genomes)))
+        for g, members in pop.items():
+            assert len(members) == 12
+            ids = {gid for gid, _ in members}
+            assert ids <= genomes.keys()
+            front = {gid for gid, f in members if f}
+            assert front and front <= ids
+            assert gens[g][5] == members[-1][0]  # best = last in population order
+            if g > 0:
+                previous_front = {gid for gid, f in pop[g - 1] if f}
+                born = {gid for gid in ids if genomes[gid][5] == g}
+                assert ids == previous_front | born
+                assert all(genomes[gid][3] in previous_front for gid in born)
+                assert gens[g][4] == len(born)
+        assert summary.genomes > 0
+    store.close()
+
+
+def test_segment_and_generation_units_record_the_same(tmp_path: Path, small_job: Path) -> None:
+    a, b = f"sqlite:///{tmp_path / 'a.db'}", f"sqlite:///{tmp_path / 'b.db'}"
+    hook_a, hook_b = Hook(), Hook()
+    run_job(a, small_job, ["execution.unit=segment"], progress=hook_a)
+    run_job(b, small_job, ["execution.unit=generation"], progress=hook_b)
+    assert "segments" in hook_a.plan and "chunks" in hook_b.plan
+    assert_same_results(a, b)
+
+
+def test_a_run_whose_lease_is_taken_stops_at_once(sqlite_url: str, small_job: Path) -> None:
+    store = open_store(sqlite_url)
+    stolen: list[int] = []
+
+    def steal(record: GenerationRecord) -> None:
+        thief = SqlStore(store._raw_url)
+        thief.release_runs(driver.owner, [record.run_id], "queued")
+        assert [r.id for r in thief.claim_runs("thief", limit=1, lease_seconds=600)] == [
+            record.run_id
+        ]
+        stolen.append(record.run_id)
+        thief.close()
+
+    exp, _ = submit(store, load_job(small_job, ["experiment.replicates=1"]))
+    driver = Driver(store, InlineExecutor(), progress=Hook(after=3, action=steal),
+                    execution={"unit": "generation"})
+    summary = driver.work(experiment_id=exp.id)
+    (run_id,) = stolen
+    assert run_id in summary.lost
+    run = store.run(run_id)
+    assert run.lease_owner == "thief" and run.status == "running"
+    assert run.generation is not None and run.generation < 12
+    assert len(summary.finished) == 1
+    store.close()
+
+
+def test_stop_then_resume_equals_an_uninterrupted_run(tmp_path: Path, small_job: Path) -> None:
+    straight = f"sqlite:///{tmp_path / 'straight.db'}"
+    run_job(straight, small_job, ["execution.unit=generation"])
+    broken = f"sqlite:///{tmp_path / 'broken.db'}"
+    store = open_store(broken)
+    exp, _ = submit(store, load_job(small_job, ["execution.unit=generation"]))
+    holder: list[Driver] = []
+    driver = Driver(store, InlineExecutor(), progress=Hook(after=7, action=lambda r: holder[0].stop()))
+    holder.append(driver)
+    summary = driver.work(experiment_id=exp.id)
+    assert summary.stopped and summary.interrupted
+    statuses = {r.status for r in store.runs(exp.id)}
+    assert "interrupted" in statuses and "running" not in statuses
+    assert all(r.lease_owner is None for r in store.runs(exp.id))
+    again = Driver(store, InlineExecutor()).work(experiment_id=exp.id, statuses=("interrupted",))
+    assert sorted(again.finished) == sorted(summary.interrupted)
+    store.close()
+    assert_same_results(straight, broken)
+
+
+def test_an_evaluation_that_keeps_failing_fails_its_run(sqlite_url: str, tmp_path: Path) -> None:
+    job = write_job(tmp_path, """
+        [experiment]
+        name = "failing"
+        generations = 5
+        [family]
+        name = "stubs:family"
+        fail_on = 3
+        [algorithm]
+        name = "stochastic-pareto"
+        population = 6
+        [sweep]
+        "family.fail_always" = [false, true]
+        [execution]
+        unit = "generation"
+        max_attempts = 2
+    """)
+    store = open_store(sqlite_url)
+    exp, _ = submit(store, load_job(job))
+    summary = Driver(store, InlineExecutor()).work(experiment_id=exp.id)
+    runs = {r.point["family.fail_always"]: r for r in store.runs(exp.id)}
+    failed = runs[True]
+    assert failed.status == "failed" and "cannot evaluate a = 3" in (failed.error or "")
+    assert runs[False].status in ("finished", "failed")
+    assert summary.failed == [failed.id]
+    failures = list(store.rows("failures", [failed.id]))
+    assert [f[3] for f in failures] == [1, 2]  # one chunk per generation, tried twice
+    assert all("ValueError: cannot evaluate a = 3" in f[5] for f in failures)
+    store.close()
+
+
+def test_a_dead_holder_is_recognised_and_its_runs_taken_over(
+    sqlite_url: str, small_job: Path
+) -> None:
+    proc = subprocess.Popen([sys.executable, "-c", "pass"])
+    started = psutil.Process(proc.pid).create_time()
+    proc.wait()
+    dead = Owner(Owner.this_process().host, proc.pid, started, "gone")
+    assert holder_is_dead(str(dead))
+    assert not holder_is_dead(str(Owner.this_process()))
+    assert not holder_is_dead(f"elsewhere:{proc.pid}:{started}:x")
+
+    store = open_store(sqlite_url)
+    exp, _ = submit(store, load_job(small_job))
+    held = store.claim_runs(str(dead), limit=2, lease_seconds=3600)
+    summary = Driver(store, InlineExecutor()).work(experiment_id=exp.id, statuses=("queued",))
+    assert {r.id for r in held} <= set(summary.finished)
+    assert {r.status for r in store.runs(exp.id)} == {"finished"}
+    store.close()
+
+
+@pytest.mark.parametrize("unit", ["segment", "generation"])
+def test_resubmitting_the_same_job_continues_it(sqlite_url: str, small_job: Path,
+                                                unit: str) -> None:
+    run_job(sqlite_url, small_job, [f"execution.unit={unit}"])
+    before = dump(sqlite_url)
+    _, summary = run_job(sqlite_url, small_job, [f"execution.unit={unit}"])
+    assert summary.finished == [] and summary.generations == 0
+    assert dump(sqlite_url) == before

@@ -1,0 +1,66 @@
+"""A cheap stand-in family for testing algorithms and the driver without physics."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any, ClassVar
+
+import numpy as np
+
+from evoplat.families import Family, GenomeFormatError, MetricSpec, Params, ParamSpec, RandomStream
+
+
+class CountingFamily(Family[tuple[int, int]]):
+    """Genome (a, b): error = |a - target| + b / 10, connections = b."""
+
+    name: ClassVar[str] = "counting"
+    params: ClassVar[tuple[ParamSpec, ...]] = (
+        ParamSpec("target", "int", 7, "the best a"),
+        ParamSpec("fail_on", "int", -1, "evaluation raises for genomes with this a"),
+        ParamSpec("fail_always", "bool", False, "evaluation always raises"),
+    )
+    metrics: ClassVar[tuple[MetricSpec, ...]] = (
+        MetricSpec("error", "min", "distance", selection_format="%.10e"),
+        MetricSpec("connections", "min", "b"),
+        MetricSpec("score", "max", "-error"),
+    )
+    objectives: ClassVar[tuple[str, ...]] = ("error", "connections")
+
+    def encode(self, genome: tuple[int, int], params: Params) -> bytes:
+        return f"{genome[0]},{genome[1]}".encode()
+
+    def decode(self, data: bytes, params: Params) -> tuple[int, int]:
+        try:
+            a, b = data.decode().split(",")
+            return int(a), int(b)
+        except ValueError:
+            raise GenomeFormatError("counting genome: expected b'a,b'") from None
+
+    def to_json(self, genome: tuple[int, int], params: Params) -> dict[str, Any]:
+        return {"a": genome[0], "b": genome[1]}
+
+    def from_json(self, obj: Any, params: Params) -> tuple[int, int]:
+        return int(obj["a"]), int(obj["b"])
+
+    def initial(self, rng: RandomStream, params: Params) -> tuple[tuple[int, int], str]:
+        return (rng.below(20), rng.below(5)), "init"
+
+    def mutate(
+        self, genome: tuple[int, int], rng: RandomStream, params: Params
+    ) -> tuple[tuple[int, int], str]:
+        if rng.random() < 0.5:
+            return (genome[0] + rng.below(3) - 1, genome[1]), "step-a"
+        return (genome[0], max(0, genome[1] + rng.below(3) - 1)), "step-b"
+
+    def evaluate_batch(
+        self, genomes: Sequence[tuple[int, int]], params: Params
+    ) -> dict[str, np.ndarray]:
+        if params["fail_always"] or any(g[0] == params["fail_on"] for g in genomes):
+            raise ValueError(f"cannot evaluate a = {params['fail_on']}")
+        a = np.array([g[0] for g in genomes], dtype=float)
+        b = np.array([g[1] for g in genomes], dtype=float)
+        error = np.abs(a - params["target"]) + b / 10
+        return {"error": error, "connections": b, "score": -error}
+
+
+family = CountingFamily()

@@ -1,0 +1,199 @@
+"""The Arrowbot family (dissertation chapters 2 and 3; spec: arrowbot.md).
+
+[code] (the original programs, default) and [text] (the dissertation) differ in three places,
+each a parameter: ``modify`` (zero-to-one vs flip-sign), ``error_form`` (mean-log vs log-mean) and
+``divergence_guard`` (on vs off). See docs/fidelity.md.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any, ClassVar
+
+import numpy as np
+
+from evoplat.families import Family, MetricSpec, ParamError, Params, ParamSpec, RandomStream
+from evoplat_workers.arrowbot import _evaluate, _genome, _variation
+from evoplat_workers.arrowbot._genome import ArrowbotGenome
+
+__all__ = ["ArrowbotFamily", "ArrowbotGenome", "family"]
+
+_PROBABILITY_TOLERANCE = 1e-9
+
+
+class ArrowbotFamily(Family[ArrowbotGenome]):
+    """Arrowbots: N stacked segments, N target sensors, a ternary linear controller."""
+
+    name: ClassVar[str] = "arrowbot"
+    params: ClassVar[tuple[ParamSpec, ...]] = (
+        ParamSpec("segments", "int", 3, "N, the number of segments", minimum=1, maximum=40),
+        ParamSpec(
+            "p_morphology",
+            "float",
+            None,
+            "P_mm, the probability that a mutation changes the morphology "
+            "(default 0.2; 0 with fixed_morphology)",
+            minimum=0.0,
+            maximum=1.0,
+            nullable=True,
+        ),
+        ParamSpec(
+            "morphology_mutation",
+            "str",
+            "move",
+            "move: one sensor moves by one segment; jump: the whole morphology is redrawn",
+            choices=("move", "jump"),
+        ),
+        ParamSpec(
+            "initial_controllers",
+            "str",
+            "dense",
+            "dense: entries uniform in {-1, 0, 1}; sparse: one mutation of the empty controller",
+            choices=("dense", "sparse"),
+        ),
+        ParamSpec(
+            "fixed_morphology",
+            "int_list",
+            None,
+            "if set, every genome has this morphology and it never mutates",
+            minimum=0,
+            nullable=True,
+        ),
+        ParamSpec(
+            "p_insert",
+            "float",
+            None,
+            "controller mutation: probability of inserting a connection "
+            "(default (1 - p_modify) / 2)",
+            minimum=0.0,
+            maximum=1.0,
+            nullable=True,
+        ),
+        ParamSpec(
+            "p_delete",
+            "float",
+            None,
+            "controller mutation: probability of deleting a connection "
+            "(default (1 - p_modify) / 2)",
+            minimum=0.0,
+            maximum=1.0,
+            nullable=True,
+        ),
+        ParamSpec(
+            "p_modify",
+            "float",
+            0.8,
+            'controller mutation: probability of "modify" (chapter 3: 0.8; chapter 2: 0.5)',
+            minimum=0.0,
+            maximum=1.0,
+        ),
+        ParamSpec(
+            "modify",
+            "str",
+            "zero-to-one",
+            "zero-to-one [code]: a zero entry becomes +1; flip-sign [text]: a connection "
+            "changes sign",
+            choices=("zero-to-one", "flip-sign"),
+        ),
+        ParamSpec(
+            "error_form",
+            "str",
+            "mean-log",
+            "mean-log [code]: mean over targets of log10 E_k; log-mean [text]: log10 of the mean",
+            choices=("mean-log", "log-mean"),
+        ),
+        ParamSpec(
+            "divergence_guard",
+            "bool",
+            True,
+            "[code] freeze a run whose state reaches 100 at every 40th right-hand-side call",
+        ),
+        ParamSpec("time_span", "float", 10.0, "simulated time per run", minimum=1e-9),
+        ParamSpec("dt", "float", 0.1, "RK4 time step", minimum=1e-9),
+    )
+    metrics: ClassVar[tuple[MetricSpec, ...]] = (
+        MetricSpec(
+            "error",
+            "min",
+            "log10 pointing error (the dissertation's log10 E)",
+            selection_format="%.10e",
+        ),
+        MetricSpec("connections", "min", "connection cost: nonzero controller entries"),
+    )
+    objectives: ClassVar[tuple[str, ...]] = ("error", "connections")
+    evaluation_params: ClassVar[tuple[str, ...] | None] = (
+        "segments",
+        "error_form",
+        "divergence_guard",
+        "time_span",
+        "dt",
+    )
+
+    def resolve(self, raw: Mapping[str, Any]) -> dict[str, Any]:
+        params = super().resolve(raw)
+        fixed = params["fixed_morphology"]
+        if params["p_morphology"] is None:
+            params["p_morphology"] = 0.0 if fixed is not None else 0.2
+        modify = params["p_modify"]
+        for key in ("p_insert", "p_delete"):
+            if params[key] is None:
+                # The original's expression, (1 - 0.8) / 2 = 0.09999999999999998 (replay §3).
+                params[key] = (1.0 - modify) / 2
+        total = params["p_insert"] + params["p_delete"] + modify
+        if abs(total - 1.0) > _PROBABILITY_TOLERANCE:
+            raise ParamError(
+                "p_insert",
+                "p_insert + p_delete + p_modify = 1",
+                has_got=False,
+                detail=f"p_insert + p_delete + p_modify must be 1, got {total!r}",
+            )
+        return params
+
+    def check(self, params: Params) -> None:
+        n = params["segments"]
+        fixed = params["fixed_morphology"]
+        if fixed is not None:
+            if len(fixed) != n or any(not 0 <= m <= n for m in fixed):
+                raise ParamError(
+                    "fixed_morphology", f"a list of {n} integers in 0..{n} (N = segments)", fixed
+                )
+            if params["p_morphology"] not in (None, 0.0):
+                raise ParamError(
+                    "p_morphology",
+                    "0 when fixed_morphology is set",
+                    params["p_morphology"],
+                )
+        if params["dt"] > params["time_span"]:
+            raise ParamError("dt", "a step no longer than time_span", params["dt"])
+
+    def encode(self, genome: ArrowbotGenome, params: Params) -> bytes:
+        return _genome.encode(genome)
+
+    def decode(self, data: bytes, params: Params) -> ArrowbotGenome:
+        return _genome.decode(data, params["segments"])
+
+    def to_json(self, genome: ArrowbotGenome, params: Params) -> dict[str, Any]:
+        return _genome.to_json(genome)
+
+    def from_json(self, obj: Any, params: Params) -> ArrowbotGenome:
+        return _genome.from_json(obj, params["segments"])
+
+    def initial(self, rng: RandomStream, params: Params) -> tuple[ArrowbotGenome, str]:
+        return _variation.initial(rng, params)
+
+    def mutate(
+        self, genome: ArrowbotGenome, rng: RandomStream, params: Params
+    ) -> tuple[ArrowbotGenome, str]:
+        return _variation.mutate(genome, rng, params)
+
+    def evaluate_batch(
+        self, genomes: Sequence[ArrowbotGenome], params: Params
+    ) -> dict[str, np.ndarray]:
+        return _evaluate.evaluate_batch(genomes, params)
+
+    def summarize(self, front: Sequence[ArrowbotGenome], params: Params) -> dict[str, float]:
+        return _evaluate.summarize(front, params)
+
+
+family = ArrowbotFamily()
+"""The registered instance (entry point ``evoplat.families: arrowbot``)."""
