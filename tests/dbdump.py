@@ -42,6 +42,14 @@ def assert_same_results(a: str, b: str, experiment: str | None = None) -> None:
     da, db = dump(a, experiment), dump(b, experiment)
     assert da.keys() == db.keys()
     for key in da:
-        for part in ("seed", "status", "generation", "params", "generations", "population",
-                     "genomes", "checkpoint"):
+        for part in (
+            "seed",
+            "status",
+            "generation",
+            "params",
+            "generations",
+            "population",
+            "genomes",
+            "checkpoint",
+        ):
             assert da[key][part] == db[key][part], f"{key}: {part} differs"

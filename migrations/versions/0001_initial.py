@@ -1,4 +1,4 @@
-"""The first schema: experiments, runs, genomes, population, generations, checkpoints, failures.
+"""The first schema: experiments, runs, genomes, generations, checkpoints, failures; views.
 
 Revision ID: 0001
 Revises:
@@ -75,17 +75,6 @@ def upgrade() -> None:
         sqlite_with_rowid=False,
     )
     op.create_table(
-        "population",
-        sa.Column("run_id", sa.Integer(), nullable=False),
-        sa.Column("generation", sa.Integer(), autoincrement=False, nullable=False),
-        sa.Column("position", sa.Integer(), autoincrement=False, nullable=False),
-        sa.Column("genome_id", sa.Integer(), nullable=False),
-        sa.Column("front_position", sa.Integer(), nullable=True),
-        sa.ForeignKeyConstraint(["run_id"], ["runs.id"], name="fk_population_run_id_runs"),
-        sa.PrimaryKeyConstraint("run_id", "generation", "position", name="pk_population"),
-        sqlite_with_rowid=False,
-    )
-    op.create_table(
         "generations",
         sa.Column("run_id", sa.Integer(), nullable=False),
         sa.Column("generation", sa.Integer(), autoincrement=False, nullable=False),
@@ -94,6 +83,8 @@ def upgrade() -> None:
         sa.Column("children", sa.Integer(), nullable=False),
         sa.Column("best_genome_id", sa.Integer(), nullable=False),
         sa.Column("summary", sa.Text(), nullable=False),
+        sa.Column("population", sa.Text(), nullable=False),
+        sa.Column("front", sa.Text(), nullable=False),
         sa.Column("recorded_at", sa.Double(), nullable=False),
         sa.ForeignKeyConstraint(["run_id"], ["runs.id"], name="fk_generations_run_id_runs"),
         sa.PrimaryKeyConstraint("run_id", "generation", name="pk_generations"),
@@ -121,21 +112,64 @@ def upgrade() -> None:
         sa.PrimaryKeyConstraint("id", name="pk_evaluation_failures"),
     )
     op.create_index("ix_evaluation_failures_run_id", "evaluation_failures", ["run_id"])
-    # A view for people and for the export: front members in front order.
-    op.execute(
-        "CREATE VIEW fronts AS SELECT run_id, generation, front_position AS position, "
-        "position AS population_position, genome_id FROM population "
-        "WHERE front_position IS NOT NULL"
-    )
+    for statement in VIEWS[op.get_bind().dialect.name]:
+        op.execute(statement)
+
+
+# Population and front membership are JSON arrays in each generations row; these views give
+# one row per member, for SQL queries: population(run_id, generation, position, genome_id,
+# in_front) and fronts(run_id, generation, position, population_position, genome_id).
+VIEWS = {
+    "sqlite": [
+        """
+        CREATE VIEW population AS
+        SELECT g.run_id AS run_id, g.generation AS generation,
+               CAST(p.key AS INTEGER) AS position, CAST(p.value AS INTEGER) AS genome_id,
+               EXISTS (SELECT 1 FROM json_each(g.front) f WHERE f.value = p.value) AS in_front
+        FROM generations g, json_each(g.population) p
+        """,
+        """
+        CREATE VIEW fronts AS
+        SELECT g.run_id AS run_id, g.generation AS generation,
+               CAST(f.key AS INTEGER) AS position,
+               (SELECT CAST(p.key AS INTEGER) FROM json_each(g.population) p
+                WHERE p.value = f.value) AS population_position,
+               CAST(f.value AS INTEGER) AS genome_id
+        FROM generations g, json_each(g.front) f
+        """,
+    ],
+    "postgresql": [
+        """
+        CREATE VIEW population AS
+        SELECT g.run_id, g.generation, (p.ord - 1)::int AS position,
+               p.value::int AS genome_id,
+               (g.front::jsonb @> to_jsonb(p.value::int)) AS in_front
+        FROM generations g
+        CROSS JOIN LATERAL jsonb_array_elements_text(g.population::jsonb)
+             WITH ORDINALITY AS p(value, ord)
+        """,
+        """
+        CREATE VIEW fronts AS
+        SELECT g.run_id, g.generation, (f.ord - 1)::int AS position,
+               (SELECT (p.ord - 1)::int
+                FROM jsonb_array_elements_text(g.population::jsonb) WITH ORDINALITY AS p(value, ord)
+                WHERE p.value = f.value LIMIT 1) AS population_position,
+               f.value::int AS genome_id
+        FROM generations g
+        CROSS JOIN LATERAL jsonb_array_elements_text(g.front::jsonb)
+             WITH ORDINALITY AS f(value, ord)
+        """,
+    ],
+}
 
 
 def downgrade() -> None:
     op.execute("DROP VIEW fronts")
+    op.execute("DROP VIEW population")
     op.drop_index("ix_evaluation_failures_run_id", table_name="evaluation_failures")
     op.drop_table("evaluation_failures")
     op.drop_table("checkpoints")
     op.drop_table("generations")
-    op.drop_table("population")
     op.drop_table("genomes")
     op.drop_index("ix_runs_status", table_name="runs")
     op.drop_index("ix_runs_experiment_id", table_name="runs")

@@ -6,11 +6,40 @@ and returned from the store without surprises.
 
 from __future__ import annotations
 
+import json
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
 RUN_STATUSES = ("queued", "running", "interrupted", "finished", "failed")
 """Every status a run can have."""
+
+
+def dumps(value: Any) -> str:
+    """JSON text as evoplat stores it (floats round-trip exactly; infinities as words)."""
+    return json.dumps(value, separators=(",", ":"), allow_nan=True)
+
+
+_KEYS: dict[str, str] = {}
+
+
+def dumps_numbers(values: dict[str, Any]) -> str:
+    """:func:`dumps` of a flat ``{name: number}`` dict, several times faster (same text)."""
+    parts = []
+    for key, value in values.items():
+        name = _KEYS.get(key)
+        if name is None:
+            name = _KEYS[key] = json.dumps(key)
+        kind = type(value)
+        if kind is float:
+            if value != value or value in (math.inf, -math.inf):
+                return dumps(values)
+            parts.append(f"{name}:{value!r}")
+        elif kind is int:
+            parts.append(f"{name}:{value}")
+        else:
+            return dumps(values)
+    return "{" + ",".join(parts) + "}"
 
 
 @dataclass(frozen=True, slots=True)
@@ -38,6 +67,32 @@ class GenomeRecord:
     metrics: dict[str, float]
 
 
+GenomeRow = tuple[int, int, int | None, int | None, int, str, bytes, str]
+"""A genome as transported and written: ``(genome_id, local_id, parent_id, lineage_id,
+birth_generation, operator, data, metrics_json)``. Plain tuples with the metrics already
+serialised cost a tenth of records to pickle (workers send millions of them)."""
+
+
+def genome_row(genome: GenomeRecord) -> GenomeRow:
+    """The transport form of a genome record."""
+    return (
+        genome.genome_id,
+        genome.local_id,
+        genome.parent_id,
+        genome.lineage_id,
+        genome.birth_generation,
+        genome.operator,
+        genome.data,
+        dumps_numbers(genome.metrics),
+    )
+
+
+def genome_record(row: GenomeRow) -> GenomeRecord:
+    """The record form of a transported genome row."""
+    gid, local, parent, lineage, birth, operator, data, metrics = row
+    return GenomeRecord(gid, local, parent, lineage, birth, operator, data, json.loads(metrics))
+
+
 @dataclass(frozen=True)
 class GenerationRecord:
     """Everything one generation of one run writes, in one transaction.
@@ -45,7 +100,8 @@ class GenerationRecord:
     Attributes:
         run_id: the run.
         generation: the generation's index (0 = the initial population).
-        genomes: the genomes made this generation, in genome-id order.
+        genome_rows: the genomes made this generation, in genome-id order (transport form,
+            see :data:`GenomeRow`; :attr:`genomes` gives them as records).
         population: the population's genome ids in population order.
         front: the Pareto front's genome ids in population order.
         best_genome_id: the generation's best genome.
@@ -55,17 +111,46 @@ class GenerationRecord:
 
     run_id: int
     generation: int
-    genomes: tuple[GenomeRecord, ...]
+    genome_rows: tuple[GenomeRow, ...]
     population: tuple[int, ...]
     front: tuple[int, ...]
     best_genome_id: int
     summary: dict[str, float]
     checkpoint: dict[str, Any]
 
+    @classmethod
+    def of(
+        cls,
+        run_id: int,
+        generation: int,
+        genomes: tuple[GenomeRecord, ...] | list[GenomeRecord],
+        population: tuple[int, ...] | list[int],
+        front: tuple[int, ...] | list[int],
+        best_genome_id: int,
+        summary: dict[str, float],
+        checkpoint: dict[str, Any],
+    ) -> GenerationRecord:
+        """Build a record from genome records."""
+        return cls(
+            run_id,
+            generation,
+            tuple(genome_row(g) for g in genomes),
+            tuple(population),
+            tuple(front),
+            best_genome_id,
+            summary,
+            checkpoint,
+        )
+
+    @property
+    def genomes(self) -> tuple[GenomeRecord, ...]:
+        """The new genomes as records."""
+        return tuple(genome_record(r) for r in self.genome_rows)
+
     @property
     def children(self) -> int:
         """Genomes made by variation (the initial population counts as none)."""
-        return len(self.genomes) if self.generation > 0 else 0
+        return len(self.genome_rows) if self.generation > 0 else 0
 
 
 @dataclass(frozen=True)

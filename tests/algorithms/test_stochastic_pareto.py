@@ -7,11 +7,11 @@ from collections.abc import Sequence
 
 import numpy as np
 import pytest
+from stubs import family as counting
 
 from evoplat.algorithms import StochasticPareto
 from evoplat.errors import ParamError
 from evoplat.families import evaluate, load_family
-from stubs import family as counting
 
 ARROWBOT = load_family("arrowbot")
 
@@ -37,8 +37,9 @@ class FixedStream:
 
 
 def algorithm(p_cc: float = 1.0, tie_break: str = "id", stream: object = None) -> StochasticPareto:
-    params = StochasticPareto.resolve({"population": 10, "p_cc": p_cc, "tie_break": tie_break},
-                                      counting)
+    params = StochasticPareto.resolve(
+        {"population": 10, "p_cc": p_cc, "tie_break": tie_break}, counting
+    )
     algo = StochasticPareto.create(counting, counting.resolve({}), params, seed=1, rng="default")
     if stream is not None:
         algo._rng = stream  # type: ignore[assignment]
@@ -135,9 +136,11 @@ def test_a_full_front_stops_variation() -> None:
     algo = StochasticPareto.create(counting, counting.resolve({}), params, seed=1, rng="default")
     algo.ask()
     # Three genomes on a trade-off curve: all on the front.
-    metrics = [{"error": 3.0, "connections": 1.0, "score": -3.0},
-               {"error": 2.0, "connections": 2.0, "score": -2.0},
-               {"error": 1.0, "connections": 3.0, "score": -1.0}]
+    metrics = [
+        {"error": 3.0, "connections": 1.0, "score": -3.0},
+        {"error": 2.0, "connections": 2.0, "score": -2.0},
+        {"error": 1.0, "connections": 3.0, "score": -1.0},
+    ]
     out = algo.tell(metrics)
     assert len(out.front) == 3
     assert algo.ask() == []
@@ -150,8 +153,14 @@ def run_generations(algo: StochasticPareto, n: int) -> list[tuple]:
     for _ in range(n):
         asked = algo.ask()
         out = algo.tell(evaluate(counting, [i.genome for i in asked], fp))
-        outs.append((out.population, out.front, out.best_id,
-                     [(i.genome_id, i.parent_id, i.genome, i.operator) for i in out.new]))
+        outs.append(
+            (
+                out.population,
+                out.front,
+                out.best_id,
+                [(i.genome_id, i.parent_id, i.genome, i.operator) for i in out.new],
+            )
+        )
     return outs
 
 
@@ -185,8 +194,9 @@ def test_objectives_are_checked() -> None:
 
 
 def test_a_maximised_objective_is_negated() -> None:
-    params = StochasticPareto.resolve({"population": 4, "objectives": ["score", "connections"]},
-                                      counting)
+    params = StochasticPareto.resolve(
+        {"population": 4, "objectives": ["score", "connections"]}, counting
+    )
     algo = StochasticPareto.create(counting, counting.resolve({}), params, seed=3, rng="default")
     asked = algo.ask()
     out = algo.tell(evaluate(counting, [i.genome for i in asked], counting.resolve({})))

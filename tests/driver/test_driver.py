@@ -9,9 +9,9 @@ from typing import Any
 
 import psutil
 import pytest
-
-from conftest import SMALL_JOB, write_job
+from conftest import write_job
 from dbdump import assert_same_results, dump
+
 from evoplat.driver import Driver, Owner, holder_is_dead, submit
 from evoplat.execution import InlineExecutor
 from evoplat.jobs import load_job
@@ -108,8 +108,12 @@ def test_a_run_whose_lease_is_taken_stops_at_once(sqlite_url: str, small_job: Pa
         thief.close()
 
     exp, _ = submit(store, load_job(small_job, ["experiment.replicates=1"]))
-    driver = Driver(store, InlineExecutor(), progress=Hook(after=3, action=steal),
-                    execution={"unit": "generation"})
+    driver = Driver(
+        store,
+        InlineExecutor(),
+        progress=Hook(after=3, action=steal),
+        execution={"unit": "generation"},
+    )
     summary = driver.work(experiment_id=exp.id)
     (run_id,) = stolen
     assert run_id in summary.lost
@@ -127,7 +131,9 @@ def test_stop_then_resume_equals_an_uninterrupted_run(tmp_path: Path, small_job:
     store = open_store(broken)
     exp, _ = submit(store, load_job(small_job, ["execution.unit=generation"]))
     holder: list[Driver] = []
-    driver = Driver(store, InlineExecutor(), progress=Hook(after=7, action=lambda r: holder[0].stop()))
+    driver = Driver(
+        store, InlineExecutor(), progress=Hook(after=7, action=lambda r: holder[0].stop())
+    )
     holder.append(driver)
     summary = driver.work(experiment_id=exp.id)
     assert summary.stopped and summary.interrupted
@@ -141,7 +147,9 @@ def test_stop_then_resume_equals_an_uninterrupted_run(tmp_path: Path, small_job:
 
 
 def test_an_evaluation_that_keeps_failing_fails_its_run(sqlite_url: str, tmp_path: Path) -> None:
-    job = write_job(tmp_path, """
+    job = write_job(
+        tmp_path,
+        """
         [experiment]
         name = "failing"
         generations = 5
@@ -156,7 +164,8 @@ def test_an_evaluation_that_keeps_failing_fails_its_run(sqlite_url: str, tmp_pat
         [execution]
         unit = "generation"
         max_attempts = 2
-    """)
+    """,
+    )
     store = open_store(sqlite_url)
     exp, _ = submit(store, load_job(job))
     summary = Driver(store, InlineExecutor()).work(experiment_id=exp.id)
@@ -192,8 +201,9 @@ def test_a_dead_holder_is_recognised_and_its_runs_taken_over(
 
 
 @pytest.mark.parametrize("unit", ["segment", "generation"])
-def test_resubmitting_the_same_job_continues_it(sqlite_url: str, small_job: Path,
-                                                unit: str) -> None:
+def test_resubmitting_the_same_job_continues_it(
+    sqlite_url: str, small_job: Path, unit: str
+) -> None:
     run_job(sqlite_url, small_job, [f"execution.unit={unit}"])
     before = dump(sqlite_url)
     _, summary = run_job(sqlite_url, small_job, [f"execution.unit={unit}"])

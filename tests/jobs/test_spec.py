@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import contextlib
 from pathlib import Path
 
 import pytest
+from conftest import ROOT, SMALL_JOB, write_job
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from conftest import ROOT, SMALL_JOB, write_job
 from evoplat.errors import JobFileError
 from evoplat.jobs import derive_seed, expand, grid_points, load_job, parse_job
 
@@ -41,12 +42,17 @@ def test_the_documented_shape_works() -> None:
     spec = parse_job(ISSUE_EXAMPLE, "quickstart.toml")
     runs = expand(spec)
     assert len(runs) == 8
-    assert [r.point for r in runs[::4]] == [{"family.p_morphology": 0.0},
-                                          {"family.p_morphology": 0.2}]
+    assert [r.point for r in runs[::4]] == [
+        {"family.p_morphology": 0.0},
+        {"family.p_morphology": 0.2},
+    ]
     assert {r.params["family"]["p_morphology"] for r in runs} == {0.0, 0.2}
     assert runs[0].params["algorithm"] == {
-        "name": "stochastic-pareto", "population": 50, "p_cc": 1.0,
-        "objectives": ["error", "connections"], "tie_break": "id",
+        "name": "stochastic-pareto",
+        "population": 50,
+        "p_cc": 1.0,
+        "objectives": ["error", "connections"],
+        "tie_break": "id",
     }
     assert len({r.seed for r in runs}) == 8
 
@@ -60,8 +66,11 @@ def test_every_job_file_in_the_repository_is_valid() -> None:
 
 
 def test_overrides() -> None:
-    spec = parse_job(ISSUE_EXAMPLE, "q.toml", ["family.segments=5", "experiment.replicates=1",
-                                                "family.morphology_mutation=jump"])
+    spec = parse_job(
+        ISSUE_EXAMPLE,
+        "q.toml",
+        ["family.segments=5", "experiment.replicates=1", "family.morphology_mutation=jump"],
+    )
     runs = expand(spec)
     assert len(runs) == 2
     assert runs[0].params["family"]["segments"] == 5
@@ -87,8 +96,11 @@ def test_seeds_depend_on_point_and_replicate_only() -> None:
 
 
 def test_explicit_seeds() -> None:
-    spec = parse_job(ISSUE_EXAMPLE, "q.toml", ["experiment.seeds=[46900213, 13575928]",
-                                                "experiment.replicates=2"])
+    spec = parse_job(
+        ISSUE_EXAMPLE,
+        "q.toml",
+        ["experiment.seeds=[46900213, 13575928]", "experiment.replicates=2"],
+    )
     assert [r.seed for r in expand(spec)] == [46900213, 13575928] * 2
 
 
@@ -112,9 +124,9 @@ def replace(old: str, new: str) -> str:
 
 
 KEY_ERRORS = [
-    (replace('segments = 3', 'segments = "three"'), "family.segments", "integer"),
-    (replace('segments = 3', 'segments = 0'), "family.segments", ">= 1"),
-    (replace('p_cc = 1.0', 'p_cc = 1.5'), "algorithm.p_cc", "<= 1"),
+    (replace("segments = 3", 'segments = "three"'), "family.segments", "integer"),
+    (replace("segments = 3", "segments = 0"), "family.segments", ">= 1"),
+    (replace("p_cc = 1.0", "p_cc = 1.5"), "algorithm.p_cc", "<= 1"),
     (replace('"move"', '"teleport"'), "family.morphology_mutation", 'one of "move", "jump"'),
     (replace('name = "arrowbot"', 'name = "nope"'), "family.name", 'unknown family "nope"'),
     (replace('name = "stochastic-pareto"', 'name = "nope"'), "algorithm.name", "unknown algorithm"),
@@ -129,8 +141,11 @@ KEY_ERRORS = [
     (replace('"family.p_morphology"', '"experiment.seed"'), "sweep.experiment.seed", "cannot"),
     (replace('"family.p_morphology"', '"family.name"'), "sweep.family.name", "cannot sweep"),
     (replace('name = "quickstart"', 'name = "123"'), "experiment.name", "digits"),
-    (replace("# fixed_morphology = [1, 2, 3]", "fixed_morphology = [1, 2]"),
-     "family.fixed_morphology", "3 integers"),
+    (
+        replace("# fixed_morphology = [1, 2, 3]", "fixed_morphology = [1, 2]"),
+        "family.fixed_morphology",
+        "3 integers",
+    ),
 ]
 
 
@@ -149,7 +164,7 @@ def test_override_errors() -> None:
         parse_job(ISSUE_EXAMPLE, "q.toml", ["family.segments"])
     with pytest.raises(JobFileError, match="must start with a table"):
         parse_job(ISSUE_EXAMPLE, "q.toml", ["segments=5"])
-    with pytest.raises(JobFileError, match="family.segments: expected an integer"):
+    with pytest.raises(JobFileError, match=r"family\.segments: expected an integer"):
         parse_job(ISSUE_EXAMPLE, "q.toml", ["family.segments=five"])
 
 
@@ -167,14 +182,15 @@ def test_small_job_fixture_is_valid(tmp_path: Path) -> None:
 @settings(max_examples=300, suppress_health_check=[HealthCheck.too_slow], deadline=None)
 @given(st.text(max_size=400))
 def test_no_text_makes_the_parser_raise_anything_but_a_job_file_error(text: str) -> None:
-    try:
+    with contextlib.suppress(JobFileError):
         parse_job(text, "fuzz.toml")
-    except JobFileError:
-        pass
 
 
 VALUES = st.one_of(
-    st.integers(-10, 10**6), st.floats(allow_nan=True), st.booleans(), st.text(max_size=5),
+    st.integers(-10, 10**6),
+    st.floats(allow_nan=True),
+    st.booleans(),
+    st.text(max_size=5),
     st.lists(st.integers(-3, 5), max_size=4),
 )
 
@@ -182,9 +198,22 @@ VALUES = st.one_of(
 @settings(max_examples=300, suppress_health_check=[HealthCheck.too_slow], deadline=None)
 @given(
     table=st.sampled_from(["experiment", "family", "algorithm", "sweep", "execution"]),
-    key=st.sampled_from(["name", "seed", "segments", "p_cc", "population", "replicates",
-                         "generations", "p_morphology", "fixed_morphology", "unit", "family.dt",
-                         "x"]),
+    key=st.sampled_from(
+        [
+            "name",
+            "seed",
+            "segments",
+            "p_cc",
+            "population",
+            "replicates",
+            "generations",
+            "p_morphology",
+            "fixed_morphology",
+            "unit",
+            "family.dt",
+            "x",
+        ]
+    ),
     value=VALUES,
 )
 def test_no_override_makes_the_validator_raise_anything_but_a_job_file_error(

@@ -48,9 +48,10 @@ def genome(gid: int, parent: int | None = None, gen: int = 0) -> GenomeRecord:
     )
 
 
-def generation(run_id: int, g: int, new: list[GenomeRecord], population: list[int],
-               front: list[int]) -> GenerationRecord:
-    return GenerationRecord(
+def generation(
+    run_id: int, g: int, new: list[GenomeRecord], population: list[int], front: list[int]
+) -> GenerationRecord:
+    return GenerationRecord.of(
         run_id=run_id,
         generation=g,
         genomes=tuple(new),
@@ -98,10 +99,12 @@ def test_generation_round_trip_and_ancestry(store: SqlStore) -> None:
     exp = store.create_experiment(new_experiment(runs=1))
     (run,) = store.claim_runs("me", limit=5, lease_seconds=30)
     assert run.status == "running" and run.lease_owner == "me"
-    store.record_generation("me", generation(run.id, 0, [genome(0), genome(1), genome(2)],
-                                             [2, 0, 1], [0, 1]), 30)
-    store.record_generation("me", generation(run.id, 1, [genome(3, 1, 1)], [2, 3, 0, 1],
-                                             [3, 1]), 30)
+    store.record_generation(
+        "me", generation(run.id, 0, [genome(0), genome(1), genome(2)], [2, 0, 1], [0, 1]), 30
+    )
+    store.record_generation(
+        "me", generation(run.id, 1, [genome(3, 1, 1)], [2, 3, 0, 1], [3, 1]), 30
+    )
     store.record_generation("me", generation(run.id, 2, [genome(4, 3, 2)], [4, 3, 1], [4]), 30)
     got = store.run(run.id)
     assert got.generation == 2 and got.summary == {"best_error": -0.5, "mu_l1": 1.0}
@@ -116,7 +119,9 @@ def test_generation_round_trip_and_ancestry(store: SqlStore) -> None:
     assert fronts[:2] == [(run.id, 0, 0, 1, 0), (run.id, 0, 1, 2, 1)]
     gens = list(store.rows("generations", [run.id]))
     assert [(g[1], g[2], g[3], g[4], g[5]) for g in gens] == [
-        (0, 3, 2, 0, 1), (1, 4, 2, 1, 1), (2, 3, 1, 1, 1)
+        (0, 3, 2, 0, 1),
+        (1, 4, 2, 1, 1),
+        (2, 3, 1, 1, 1),
     ]
     genomes = list(store.rows("genomes", [run.id]))
     assert genomes[0][7] == genome(0).data
@@ -235,3 +240,30 @@ def test_snapshot_reads_are_consistent(store: SqlStore) -> None:
         assert reader.run(run.id).generation == 0
     assert before == after_in_snapshot
     assert len(list(store.rows("generations", [run.id]))) == 2
+
+
+def test_population_and_fronts_views_match_the_reader(store: SqlStore) -> None:
+    store.create_experiment(new_experiment(runs=1))
+    (run,) = store.claim_runs("me", limit=1, lease_seconds=30)
+    store.record_generation(
+        "me", generation(run.id, 0, [genome(0), genome(1), genome(2)], [2, 0, 1], [0, 1]), 30
+    )
+    store.record_generation(
+        "me", generation(run.id, 1, [genome(3, 1, 1)], [2, 3, 0, 1], [3, 1]), 30
+    )
+    population = store.execute_raw_for_tests(
+        f"SELECT run_id, generation, position, genome_id, in_front FROM population "
+        f"WHERE run_id = {run.id} ORDER BY generation, position"
+    )
+    fronts = store.execute_raw_for_tests(
+        f"SELECT run_id, generation, position, population_position, genome_id FROM fronts "
+        f"WHERE run_id = {run.id} ORDER BY generation, position"
+    )
+    assert [(*r[:4], bool(r[4])) for r in population] == list(store.rows("population", [run.id]))
+    assert fronts == list(store.rows("fronts", [run.id]))
+    assert fronts == [
+        (run.id, 0, 0, 1, 0),
+        (run.id, 0, 1, 2, 1),
+        (run.id, 1, 0, 1, 3),
+        (run.id, 1, 1, 3, 1),
+    ]

@@ -95,6 +95,7 @@ class StochasticPareto(Algorithm):
         self._next_id = 0
         self._front: list[Individual] = []
         self._pending: list[Individual] = []
+        self._selection: dict[int, tuple[float, float]] = {}  # genome id -> (f0, f1)
 
     @classmethod
     def create(
@@ -188,6 +189,7 @@ class StochasticPareto(Algorithm):
             summary=summary,
         )
         self._front = front
+        self._selection = {m.genome_id: self._selection[m.genome_id] for m in front}
         self._generation += 1
         self._rng.boundary()
         return outcome
@@ -200,16 +202,22 @@ class StochasticPareto(Algorithm):
         return gid
 
     def _objective_values(self, population: Sequence[Individual]) -> tuple[np.ndarray, np.ndarray]:
-        columns = []
-        for spec in self._objectives:
-            sign = -1.0 if spec.goal == "max" else 1.0
-            columns.append(
-                np.array(
-                    [sign * spec.for_selection((m.metrics or {})[spec.name]) for m in population],
-                    dtype=np.float64,
+        """Minimised selection values (f0, f1), computed once per genome."""
+        cache = self._selection
+        values = []
+        for m in population:
+            pair = cache.get(m.genome_id)
+            if pair is None:
+                metrics = m.metrics or {}
+                a, b = self._objectives
+                pair = (
+                    (-1.0 if a.goal == "max" else 1.0) * a.for_selection(metrics[a.name]),
+                    (-1.0 if b.goal == "max" else 1.0) * b.for_selection(metrics[b.name]),
                 )
-            )
-        return columns[0], columns[1]
+                cache[m.genome_id] = pair
+            values.append(pair)
+        both = np.array(values, dtype=np.float64).reshape(len(values), 2)
+        return both[:, 0].copy(), both[:, 1].copy()
 
     def _front_mask(self, f0: np.ndarray, f1: np.ndarray, ids: np.ndarray) -> np.ndarray:
         mask = self._compare(f0, f1, ids)

@@ -83,6 +83,15 @@ class WorkSummary:
     genomes: int = 0
     seconds: float = 0.0
     stopped: bool = False
+    record_seconds: float = 0.0
+    """Time spent writing generations."""
+    task_seconds: float = 0.0
+    """Compute time the finished work units reported (summed over workers)."""
+    tasks: int = 0
+    evaluations: int = 0
+    """Genomes simulated."""
+    cache_hits: int = 0
+    """Genomes whose metrics came from a worker's memo of earlier evaluations."""
 
 
 @dataclass
@@ -106,7 +115,12 @@ class _PlanState:
     task_seconds: float
 
 
-DEFAULT_EXECUTION: dict[str, Any] = {"unit": "auto", "task_seconds": 1.0, "max_attempts": 3}
+DEFAULT_EXECUTION: dict[str, Any] = {
+    "unit": "auto",
+    "task_seconds": 1.0,
+    "max_attempts": 3,
+    "cache": True,
+}
 _RECLAIM_SECONDS = 5.0
 
 
@@ -117,7 +131,8 @@ class Driver:
         store: the run database (the driver is the only writer of the runs it holds).
         executor: where work units run.
         lease_seconds: a held run's lease; heartbeats renew it every third of that.
-        max_active: at most this many runs are held at once (default: 32 per worker).
+        max_active: at most this many runs are held at once (default: 128 per worker; cheap
+            runs are advanced many per task, so holding many keeps evaluation batches large).
         execution: ``[execution]`` settings that override every experiment's own.
         progress: receives progress reports.
     """
@@ -137,7 +152,7 @@ class Driver:
         self.executor = executor
         self.owner = str(owner or Owner.this_process())
         self.lease_seconds = lease_seconds
-        self.max_active = max_active or 32 * max(1, executor.workers)
+        self.max_active = max_active or 128 * max(1, executor.workers)
         self.execution_overrides = dict(execution or {})
         self._experiment_execution: dict[int, dict[str, Any]] = {}
         self.progress: Progress = progress or _Silent()
@@ -358,7 +373,7 @@ class Driver:
             a.busy = True
         ticket = Ticket(
             "advance",
-            ([a.snapshot for a in group], generations),
+            ([a.snapshot for a in group], generations, bool(group[0].execution["cache"])),
             context=[a.run.id for a in group],
             attempt=attempt,
         )
@@ -381,7 +396,12 @@ class Driver:
             active.chunks[index] = None
             ticket = Ticket(
                 "evaluate",
-                (state.family, state.params, data[start : start + chunk]),
+                (
+                    state.family,
+                    state.params,
+                    data[start : start + chunk],
+                    bool(active.execution["cache"]),
+                ),
                 context=(active.run.id, program.generation, index, start),
             )
             self._tickets.append(self.executor.submit(ticket))
@@ -396,9 +416,16 @@ class Driver:
         except TaskFailed as exc:
             self._failed(ticket, exc, summary)
             return
-        if ticket.kind == "advance":
+        summary.tasks += 1
+        if ticket.kind == "advance" and value:
+            summary.task_seconds += value[0].seconds
+            summary.evaluations += value[0].evaluated
+            summary.cache_hits += value[0].genomes - value[0].evaluated
             self._segment_done(ticket, value, summary)
         elif ticket.kind == "evaluate":
+            summary.task_seconds += value.seconds
+            summary.evaluations += value.evaluated
+            summary.cache_hits += len(value.metrics) - value.evaluated
             self._chunk_done(ticket, value, summary)
 
     def _segment_done(
@@ -460,14 +487,17 @@ class Driver:
             self._finish(active.run.id, summary)
 
     def _record(self, active: _Active, record: GenerationRecord, summary: WorkSummary) -> bool:
+        start = time.perf_counter()
         try:
             self.store.record_generation(self.owner, record, self.lease_seconds)
         except LeaseLostError as exc:
             log.warning("%s", exc)
             self._drop(active.run.id, summary, "lost")
             return False
+        finally:
+            summary.record_seconds += time.perf_counter() - start
         summary.generations += 1
-        summary.genomes += len(record.genomes)
+        summary.genomes += len(record.genome_rows)
         self.progress.recorded(record, active.run.generations)
         return True
 

@@ -14,7 +14,14 @@ from typing import Any
 
 from evoplat.algorithms import Algorithm, Individual, load_algorithm
 from evoplat.families import Family, Metrics, load_family
-from evoplat.records import Checkpoint, GenerationRecord, GenomeRecord, RunSetup
+from evoplat.records import (
+    Checkpoint,
+    GenerationRecord,
+    GenomeRecord,
+    RunSetup,
+    dumps_numbers,
+    genome_record,
+)
 
 
 @dataclass(frozen=True)
@@ -109,30 +116,34 @@ class RunProgram:
         """Finish the generation with the metrics of the asked genomes (same order)."""
         data = self.asked_data()
         outcome = self._algorithm.tell(metrics)
-        genomes = tuple(
-            GenomeRecord(
-                genome_id=ind.genome_id,
-                local_id=ind.local_id,
-                parent_id=ind.parent_id,
-                lineage_id=ind.lineage_id,
-                birth_generation=ind.birth_generation,
-                operator=ind.operator,
-                data=blob,
-                metrics=ind.metrics or {},
+        rows = tuple(
+            (
+                ind.genome_id,
+                ind.local_id,
+                ind.parent_id,
+                ind.lineage_id,
+                ind.birth_generation,
+                ind.operator,
+                blob,
+                dumps_numbers(ind.metrics or {}),
             )
             for ind, blob in zip(outcome.new, data, strict=True)
         )
         state = self._algorithm.state()
-        self._members.update((g.genome_id, g) for g in genomes)
         keep = self._algorithm.required_members(state)
-        self._members = {gid: self._members[gid] for gid in keep}
+        new = {row[0]: row for row in rows}
+        members: dict[int, GenomeRecord] = {}
+        for gid in keep:
+            old = self._members.get(gid)
+            members[gid] = old if old is not None else genome_record(new[gid])
+        self._members = members
         self._last_generation = outcome.generation
         self._asked = []
         self._asked_data = None
         return GenerationRecord(
             run_id=self.setup.run_id,
             generation=outcome.generation,
-            genomes=genomes,
+            genome_rows=rows,
             population=outcome.population,
             front=outcome.front,
             best_genome_id=outcome.best_id,

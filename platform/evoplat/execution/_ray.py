@@ -38,13 +38,13 @@ _SYSTEM_RETRIES = 3
 
 
 @ray.remote(num_cpus=1, max_retries=_SYSTEM_RETRIES)
-def _evaluate(family_ref: str, params: dict[str, Any], data: list[bytes]) -> Any:
-    return _work.evaluate_genomes(family_ref, params, data)
+def _evaluate(family_ref: str, params: dict[str, Any], data: list[bytes], cache: bool) -> Any:
+    return _work.evaluate_genomes(family_ref, params, data, cache)
 
 
 @ray.remote(num_cpus=1, max_retries=_SYSTEM_RETRIES)
-def _advance(snapshots: list[Any], generations: int) -> Any:
-    return _work.advance_runs(snapshots, generations)
+def _advance(snapshots: list[Any], generations: int, cache: bool) -> Any:
+    return _work.advance_runs(snapshots, generations, cache)
 
 
 @ray.remote(num_cpus=1, max_retries=_SYSTEM_RETRIES)

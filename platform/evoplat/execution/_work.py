@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from evoplat.algorithms import DefaultStream
+from evoplat.execution._cache import PROCESS_CACHE
 from evoplat.execution._program import RunProgram, Snapshot
 from evoplat.families import Metrics, evaluate, load_family
 from evoplat.records import GenerationRecord
@@ -34,6 +35,8 @@ class EvaluationResult:
     metrics: list[Metrics]
     seconds: float
     worker: str
+    evaluated: int = 0
+    """How many of the genomes had to be simulated (the rest came from the memo)."""
 
 
 @dataclass(frozen=True)
@@ -44,27 +47,42 @@ class SegmentResult:
     records: list[GenerationRecord]
     snapshot: Snapshot
     seconds: float
+    genomes: int = 0
+    """Genomes the whole task made (all its runs)."""
+    evaluated: int = 0
+    """Of those, how many had to be simulated (the rest came from the memo)."""
 
 
 def evaluate_genomes(
-    family_ref: str, params: dict[str, Any], data: Sequence[bytes]
+    family_ref: str, params: dict[str, Any], data: Sequence[bytes], cache: bool = True
 ) -> EvaluationResult:
     """Decode and evaluate genomes given as the family's bytes."""
     start = time.perf_counter()
     family = load_family(family_ref)
     genomes = [family.decode(blob, params) for blob in data]
-    metrics = evaluate(family, genomes, params)
-    return EvaluationResult(metrics, time.perf_counter() - start, worker_name())
+    if cache and family.cacheable:
+        before = PROCESS_CACHE.misses
+        key = (family_ref, family.evaluation_key(params))
+        metrics = PROCESS_CACHE.evaluate(
+            key, data, genomes, lambda gs: evaluate(family, gs, params)
+        )
+        evaluated = PROCESS_CACHE.misses - before
+    else:
+        metrics, evaluated = evaluate(family, genomes, params), len(genomes)
+    return EvaluationResult(metrics, time.perf_counter() - start, worker_name(), evaluated)
 
 
-def advance_runs(snapshots: Sequence[Snapshot], generations: int) -> list[SegmentResult]:
+def advance_runs(
+    snapshots: Sequence[Snapshot], generations: int, cache: bool = True
+) -> list[SegmentResult]:
     """Advance each run by up to ``generations`` generations.
 
     Runs whose evaluations agree (same family and evaluation parameters) are evaluated in one
-    batch per generation; a genome's metrics never depend on its batch, so this changes speed
-    only.
+    batch per generation, and genomes evaluated before (in this process) are not simulated
+    again; a genome's metrics never depend on its batch, so both change speed only.
     """
     start = time.perf_counter()
+    made = evaluated = 0
     programs = [RunProgram.build(s) for s in snapshots]
     records: dict[int, list[GenerationRecord]] = {p.run_id: [] for p in programs}
     for _ in range(generations):
@@ -78,7 +96,20 @@ def advance_runs(snapshots: Sequence[Snapshot], generations: int) -> list[Segmen
             asked = [p.ask() for p in group]
             flat = [g for genomes in asked for g in genomes]
             head = group[0]
-            metrics = evaluate(head.family, flat, head.family_params)
+            made += len(flat)
+            if cache and head.family.cacheable:
+                data = [blob for p in group for blob in p.asked_data()]
+                before = PROCESS_CACHE.misses
+                metrics = PROCESS_CACHE.evaluate(
+                    head.evaluation_key,
+                    data,
+                    flat,
+                    lambda gs, h=head: evaluate(h.family, gs, h.family_params),
+                )
+                evaluated += PROCESS_CACHE.misses - before
+            else:
+                metrics = evaluate(head.family, flat, head.family_params)
+                evaluated += len(flat)
             offset = 0
             for p, genomes in zip(group, asked, strict=True):
                 chunk = metrics[offset : offset + len(genomes)]

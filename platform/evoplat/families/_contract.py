@@ -107,6 +107,10 @@ class Family(ABC, Generic[G]):
     objectives: ClassVar[tuple[str, ...]]
     """Default objectives for algorithms, most important first (names from ``metrics``)."""
 
+    cacheable: ClassVar[bool] = True
+    """Whether a genome's metrics may be remembered and reused (evaluation is deterministic and
+    depends only on the genome and the evaluation parameters)."""
+
     evaluation_params: ClassVar[tuple[str, ...] | None] = None
     """The parameters that change evaluation results (``None``: all of them). Runs whose
     evaluation parameters agree may share one evaluation batch."""

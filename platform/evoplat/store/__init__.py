@@ -5,8 +5,9 @@ Only this package (and ``migrations/env.py``) imports SQLAlchemy and Alembic.
 
 from __future__ import annotations
 
+from evoplat.records import dumps
 from evoplat.store._contract import TABLE_COLUMNS, Store, StoreReader, TableName
-from evoplat.store._sql import SqlStore, dumps, loads, open_store
+from evoplat.store._sql import SqlStore, loads, open_store
 from evoplat.store._url import DEFAULT_URL, ENV_VAR, mask_url, resolve_url, sqlite_path
 
 __all__ = [

@@ -2,8 +2,10 @@
 ``tests/store/test_migrations.py`` checks that these models and the migrations agree.
 
 JSON values are stored as text written by :mod:`json` (exact float round trip on every
-backend); genomes as the family's compact bytes. Times are UNIX seconds (float) from the
-writer's clock.
+backend); genomes as the family's compact bytes; population and front membership as JSON
+arrays in the generation's row (one row per generation instead of one per member: recording is
+the driver's hot path), expanded by the views ``population`` and ``fronts``. Times are UNIX
+seconds (float) from the writer's clock.
 """
 
 from __future__ import annotations
@@ -94,20 +96,11 @@ class Genome(Base):
     metrics: Mapped[str] = mapped_column(Text)
 
 
-class PopulationMember(Base):
-    """Population membership per generation; ``front_position`` is set for front members."""
-
-    __tablename__ = "population"
-    __table_args__: ClassVar[dict[str, Any]] = {"sqlite_with_rowid": False}
-
-    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id"), primary_key=True)
-    generation: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=False)
-    position: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=False)
-    genome_id: Mapped[int] = mapped_column(Integer)
-    front_position: Mapped[int | None] = mapped_column(Integer)
-
-
 class Generation(Base):
+    """One row per generation. ``population`` and ``front`` are JSON arrays of genome ids in
+    population order and front order; the views ``population`` and ``fronts`` (made by the
+    migration) expand them into one row per member for SQL queries."""
+
     __tablename__ = "generations"
     __table_args__: ClassVar[dict[str, Any]] = {"sqlite_with_rowid": False}
 
@@ -118,6 +111,8 @@ class Generation(Base):
     children: Mapped[int] = mapped_column(Integer)
     best_genome_id: Mapped[int] = mapped_column(Integer)
     summary: Mapped[str] = mapped_column(Text)
+    population: Mapped[str] = mapped_column(Text)
+    front: Mapped[str] = mapped_column(Text)
     recorded_at: Mapped[float] = mapped_column(Double)
 
 

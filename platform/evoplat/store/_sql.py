@@ -11,9 +11,10 @@ from __future__ import annotations
 
 import json
 import logging
+import threading
 import time
 from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from typing import Any
 
 from sqlalchemy import (
@@ -29,10 +30,8 @@ from sqlalchemy import (
     text,
     update,
 )
-from sqlalchemy.dialects.postgresql import insert as pg_insert
-from sqlalchemy.dialects.sqlite import insert as sqlite_insert
 from sqlalchemy.exc import IntegrityError, OperationalError
-from sqlalchemy.pool import NullPool
+from sqlalchemy.pool import QueuePool
 
 from evoplat.errors import (
     DatabaseUnavailableError,
@@ -40,6 +39,7 @@ from evoplat.errors import (
     LeaseLostError,
     NotFoundError,
     SchemaMismatchError,
+    StoreError,
 )
 from evoplat.records import (
     Checkpoint,
@@ -49,6 +49,8 @@ from evoplat.records import (
     GenomeRecord,
     NewExperiment,
     RunRecord,
+    dumps,
+    dumps_numbers,
 )
 from evoplat.store._contract import Store, StoreReader, TableName
 from evoplat.store._models import (
@@ -57,7 +59,6 @@ from evoplat.store._models import (
     Experiment,
     Generation,
     Genome,
-    PopulationMember,
     Run,
 )
 from evoplat.store._schema import mismatch_message, schema_state, upgrade
@@ -68,17 +69,12 @@ log = logging.getLogger(__name__)
 _experiments = Experiment.__table__
 _runs = Run.__table__
 _genomes = Genome.__table__
-_population = PopulationMember.__table__
 _generations = Generation.__table__
 _checkpoints = CheckpointRow.__table__
 _failures = EvaluationFailure.__table__
 
 _ROW_BATCH = 5000
-
-
-def dumps(value: Any) -> str:
-    """JSON text as stored (floats round-trip exactly; infinities as JSON5-style words)."""
-    return json.dumps(value, separators=(",", ":"), allow_nan=True)
+_PG_ROWS_PER_INSERT = 1000
 
 
 def loads(value: str | None) -> Any:
@@ -113,6 +109,10 @@ class SqlStore(Store):
         self.dialect = url.split(":", 1)[0].split("+", 1)[0]
         self._engine = self._make_engine(write=True)
         self._read_engine = self._make_engine(write=False) if self.is_sqlite else self._engine
+        self._dbapi: Any = self._engine.dialect.dbapi
+        self._sql = _hot_sql("?" if self.is_sqlite else "%s")
+        self._hot_lock = threading.Lock()
+        self._hot: Any = None
 
     @property
     def is_sqlite(self) -> bool:
@@ -122,8 +122,14 @@ class SqlStore(Store):
 
     def _make_engine(self, *, write: bool) -> Engine:
         if self.is_sqlite:
+            # A pool keeps connections open: closing the last connection to a WAL database
+            # checkpoints and removes the WAL, which would cost a millisecond per transaction.
             engine = create_engine(
-                self._raw_url, poolclass=NullPool, connect_args={"timeout": 30.0}
+                self._raw_url,
+                poolclass=QueuePool,
+                pool_size=4,
+                max_overflow=8,
+                connect_args={"timeout": 30.0, "check_same_thread": False},
             )
             begin = "BEGIN IMMEDIATE" if write else "BEGIN"
 
@@ -142,13 +148,25 @@ class SqlStore(Store):
                 conn.exec_driver_sql(begin)
 
             return engine
-        return create_engine(
+        engine = create_engine(
             self._raw_url,
             pool_size=4,
             max_overflow=8,
             pool_pre_ping=True,
             connect_args={"connect_timeout": 10},
         )
+
+        @event.listens_for(engine, "connect")
+        def _pg_connect(dbapi_conn: Any, _record: Any) -> None:
+            # A commit need not wait for the server's disk: if the *server* crashes, the last
+            # generations may be lost whole (never half), and the next write then fails the
+            # "next generation" check, so the run resumes from its checkpoint. A killed
+            # driver loses nothing that was committed.
+            with dbapi_conn.cursor() as cur:
+                cur.execute("SET synchronous_commit TO OFF")
+            dbapi_conn.commit()
+
+        return engine
 
     @contextmanager
     def _write(self) -> Iterator[Connection]:
@@ -173,7 +191,50 @@ class SqlStore(Store):
         first = str(exc.orig).strip().splitlines()[0] if exc.orig else str(exc).splitlines()[0]
         return DatabaseUnavailableError(f"database {self.url}: {first}")
 
+    @contextmanager
+    def _hot_transaction(self) -> Iterator[Any]:
+        """A cursor in a write transaction on a connection kept for the hot path."""
+        with self._hot_lock:
+            if self._hot is None:
+                try:
+                    self._hot = self._engine.raw_connection()
+                except OperationalError as exc:
+                    raise self._unavailable(exc) from exc
+            raw = self._hot.dbapi_connection
+            cursor = raw.cursor()
+            try:
+                if self.is_sqlite:
+                    cursor.execute("BEGIN IMMEDIATE")
+                yield cursor
+                raw.commit()
+            except BaseException as exc:
+                try:
+                    raw.rollback()
+                except self._dbapi.Error:
+                    self._drop_hot()
+                if isinstance(exc, self._dbapi.OperationalError):
+                    self._drop_hot()
+                    raise DatabaseUnavailableError(
+                        f"database {self.url}: {_first_line(exc)}"
+                    ) from exc
+                if isinstance(exc, self._dbapi.Error):
+                    raise StoreError(f"the database refused a write: {_first_line(exc)}") from exc
+                raise
+            finally:
+                with suppress(self._dbapi.Error):
+                    cursor.close()
+
+    def _drop_hot(self) -> None:
+        hot, self._hot = self._hot, None
+        if hot is not None:
+            with suppress(Exception):
+                hot.invalidate()
+
     def close(self) -> None:
+        with self._hot_lock:
+            if self._hot is not None:
+                self._hot.close()
+                self._hot = None
         self._engine.dispose()
         if self._read_engine is not self._engine:
             self._read_engine.dispose()
@@ -364,87 +425,59 @@ class SqlStore(Store):
             return set(conn.execute(select(_runs.c.id).where(held)).scalars())
 
     def record_generation(self, owner: str, record: GenerationRecord, lease_seconds: float) -> None:
+        # The hot path: thousands of generations a minute across runs. It uses the DBAPI
+        # cursor directly (bound parameters throughout) because SQLAlchemy's per-statement
+        # machinery would cost more than the writes themselves.
         now = time.time()
         run_id, g = record.run_id, record.generation
-        previous = _runs.c.generation.is_(None) if g == 0 else _runs.c.generation == g - 1
-        with self._write() as conn:
-            updated = conn.execute(
-                update(_runs)
-                .where(
-                    _runs.c.id == run_id,
-                    _runs.c.lease_owner == owner,
-                    _runs.c.status == "running",
-                    previous,
-                )
-                .values(generation=g, lease_expires_at=now + lease_seconds, heartbeat_at=now)
-            ).rowcount
-            if updated != 1:
-                raise self._lease_problem(conn, owner, run_id, g)
-            if record.genomes:
-                conn.execute(
-                    _genomes.insert(),
-                    [
-                        {
-                            "run_id": run_id,
-                            "genome_id": x.genome_id,
-                            "local_id": x.local_id,
-                            "parent_id": x.parent_id,
-                            "lineage_id": x.lineage_id,
-                            "birth_generation": x.birth_generation,
-                            "operator": x.operator,
-                            "data": x.data,
-                            "metrics": dumps(x.metrics),
-                        }
-                        for x in record.genomes
-                    ],
-                )
-            front_pos = {gid: i for i, gid in enumerate(record.front)}
-            conn.execute(
-                _population.insert(),
-                [
-                    {
-                        "run_id": run_id,
-                        "generation": g,
-                        "position": i,
-                        "genome_id": gid,
-                        "front_position": front_pos.get(gid),
-                    }
-                    for i, gid in enumerate(record.population)
-                ],
-            )
-            conn.execute(
-                _generations.insert(),
-                {
-                    "run_id": run_id,
-                    "generation": g,
-                    "population_size": len(record.population),
-                    "front_size": len(record.front),
-                    "children": record.children,
-                    "best_genome_id": record.best_genome_id,
-                    "summary": dumps(record.summary),
-                    "recorded_at": now,
-                },
-            )
-            conn.execute(
-                self._upsert_checkpoint(),
-                {"run_id": run_id, "generation": g, "state": dumps(record.checkpoint)},
-            )
-
-    def _upsert_checkpoint(self) -> Any:
-        ins = (sqlite_insert if self.is_sqlite else pg_insert)(_checkpoints)
-        return ins.on_conflict_do_update(
-            index_elements=[_checkpoints.c.run_id],
-            set_={"generation": ins.excluded.generation, "state": ins.excluded.state},
+        sql = self._sql
+        update_params: tuple[Any, ...] = (g, now + lease_seconds, now, run_id, owner)
+        if g > 0:
+            update_params += (g - 1,)
+        genome_rows = [(run_id, *row) for row in record.genome_rows]
+        generation_row = (
+            run_id,
+            g,
+            len(record.population),
+            len(record.front),
+            record.children,
+            record.best_genome_id,
+            dumps_numbers(record.summary),
+            _id_list(record.population),
+            _id_list(record.front),
+            now,
         )
+        checkpoint_row = (run_id, g, dumps(record.checkpoint))
+        with self._hot_transaction() as cursor:
+            cursor.execute(sql["advance_first" if g == 0 else "advance"], update_params)
+            if cursor.rowcount != 1:
+                raise self._lease_problem(owner, run_id, g)
+            self._insert_many(cursor, "genomes", genome_rows)
+            cursor.execute(sql["generation"], generation_row)
+            cursor.execute(sql["checkpoint"], checkpoint_row)
 
-    def _lease_problem(
-        self, conn: Connection, owner: str, run_id: int, generation: int
-    ) -> LeaseLostError:
-        row = conn.execute(
-            select(_runs.c.status, _runs.c.lease_owner, _runs.c.generation).where(
-                _runs.c.id == run_id
+    def _insert_many(self, cursor: Any, table: str, rows: list[tuple[Any, ...]]) -> None:
+        if not rows:
+            return
+        if self.is_sqlite:  # sqlite3's executemany is a C loop: already fast
+            cursor.executemany(self._sql[table], rows)
+            return
+        # Postgres: one multi-row INSERT per chunk is one round trip and one parse.
+        prefix, one = self._sql[table].split(" VALUES ")
+        for start in range(0, len(rows), _PG_ROWS_PER_INSERT):
+            chunk = rows[start : start + _PG_ROWS_PER_INSERT]
+            cursor.execute(
+                f"{prefix} VALUES {', '.join([one] * len(chunk))}",
+                [v for row in chunk for v in row],
             )
-        ).first()
+
+    def _lease_problem(self, owner: str, run_id: int, generation: int) -> LeaseLostError:
+        with self._read() as conn:
+            row = conn.execute(
+                select(_runs.c.status, _runs.c.lease_owner, _runs.c.generation).where(
+                    _runs.c.id == run_id
+                )
+            ).first()
         if row is None:
             return LeaseLostError(f"run {run_id} does not exist")
         if row.lease_owner != owner or row.status != "running":
@@ -632,26 +665,9 @@ class _Reader(StoreReader):
                 .where(c.run_id == run_id)
                 .order_by(c.genome_id)
             )
-        elif table == "population":
-            c = _population.c
-            query = (
-                select(
-                    c.run_id,
-                    c.generation,
-                    c.position,
-                    c.genome_id,
-                    c.front_position.is_not(None).label("in_front"),
-                )
-                .where(c.run_id == run_id)
-                .order_by(c.generation, c.position)
-            )
-        elif table == "fronts":
-            c = _population.c
-            query = (
-                select(c.run_id, c.generation, c.front_position, c.position, c.genome_id)
-                .where(c.run_id == run_id, c.front_position.is_not(None))
-                .order_by(c.generation, c.front_position)
-            )
+        elif table in ("population", "fronts"):
+            yield from self._members_of_run(table, run_id)
+            return
         elif table == "failures":
             c = _failures.c
             query = (
@@ -666,6 +682,26 @@ class _Reader(StoreReader):
         result = self._conn.execution_options(yield_per=_ROW_BATCH).execute(query)
         for row in result:
             yield tuple(row)
+
+    def _members_of_run(self, table: str, run_id: int) -> Iterator[tuple[object, ...]]:
+        c = _generations.c
+        query = (
+            select(c.generation, c.population, c.front)
+            .where(c.run_id == run_id)
+            .order_by(c.generation)
+        )
+        for generation, population_text, front_text in self._conn.execution_options(
+            yield_per=_ROW_BATCH
+        ).execute(query):
+            population, front = loads(population_text), loads(front_text)
+            if table == "population":
+                in_front = set(front)
+                for position, gid in enumerate(population):
+                    yield (run_id, generation, position, gid, gid in in_front)
+            else:
+                where = {gid: i for i, gid in enumerate(population)}
+                for position, gid in enumerate(front):
+                    yield (run_id, generation, position, where.get(gid), gid)
 
     def genomes(self, run_id: int, genome_ids: Sequence[int]) -> list[GenomeRecord]:
         if not genome_ids:
@@ -711,6 +747,42 @@ class _Reader(StoreReader):
         if row is None:
             return None
         return Checkpoint(run_id=run_id, generation=row.generation, state=loads(row.state))
+
+
+def _id_list(ids: Sequence[int]) -> str:
+    return "[" + ",".join(map(str, ids)) + "]"
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
+
+
+def _hot_sql(p: str) -> dict[str, str]:
+    """The statements of :meth:`SqlStore.record_generation`, with placeholder ``p``."""
+    advance = (
+        f"UPDATE runs SET generation = {p}, lease_expires_at = {p}, heartbeat_at = {p} "
+        f"WHERE id = {p} AND lease_owner = {p} AND status = 'running' AND "
+    )
+    return {
+        "advance_first": advance + "generation IS NULL",
+        "advance": advance + f"generation = {p}",
+        "genomes": (
+            "INSERT INTO genomes (run_id, genome_id, local_id, parent_id, lineage_id, "
+            "birth_generation, operator, data, metrics) VALUES "
+            f"({p}, {p}, {p}, {p}, {p}, {p}, {p}, {p}, {p})"
+        ),
+        "generation": (
+            "INSERT INTO generations (run_id, generation, population_size, front_size, "
+            "children, best_genome_id, summary, population, front, recorded_at) VALUES "
+            f"({p}, {p}, {p}, {p}, {p}, {p}, {p}, {p}, {p}, {p})"
+        ),
+        "checkpoint": (
+            f"INSERT INTO checkpoints (run_id, generation, state) VALUES ({p}, {p}, {p}) "
+            "ON CONFLICT (run_id) DO UPDATE SET generation = excluded.generation, "
+            "state = excluded.state"
+        ),
+    }
 
 
 def _genome(row: Any) -> GenomeRecord:

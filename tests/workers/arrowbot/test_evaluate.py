@@ -37,7 +37,11 @@ def baseline_genome(morphology: list[int]) -> ArrowbotGenome:
 
 
 def reference_error(
-    genome: ArrowbotGenome, *, dt: float = 0.1, steps: int = 100, guard: bool = True,
+    genome: ArrowbotGenome,
+    *,
+    dt: float = 0.1,
+    steps: int = 100,
+    guard: bool = True,
     error_form: str = "mean-log",
 ) -> float:
     """A straightforward scalar implementation of spec section 4, written independently."""
@@ -47,8 +51,9 @@ def reference_error(
     jm = [[1 if genome.morphology[i] == s + 1 else 0 for s in range(n)] for i in range(n)]
     # Phi = Y - W J K, with (J K)[i][c] = sum over s >= c of J[i][s].
     jk = [[sum(jm[i][s] for s in range(c, n)) for c in range(n)] for i in range(n)]
-    phi = [[y[r][c] - sum(w[r][i] * jk[i][c] for i in range(n)) for c in range(n)]
-           for r in range(n)]
+    phi = [
+        [y[r][c] - sum(w[r][i] * jk[i][c] for i in range(n)) for c in range(n)] for r in range(n)
+    ]
     b6, b3, half = dt / 6, dt / 3, dt / 2
     logs, squares = [], []
     for target in range(n):
@@ -157,8 +162,10 @@ def test_divergence_guard_freezes_at_the_40th_call() -> None:
         k4 = 0.0 if step == 50 else 1 + stage4
         if step % 10 == 0 and step < 50:
             assert abs(stage4) < 100
-        x = ((0.016666666666666666 * k1 + 0.03333333333333333 * k2)
-             + (0.03333333333333333 * k3 + 0.016666666666666666 * k4)) + x
+        x = (
+            (0.016666666666666666 * k1 + 0.03333333333333333 * k2)
+            + (0.03333333333333333 * k3 + 0.016666666666666666 * k4)
+        ) + x
     assert abs(stage4) >= 100  # the 200th call's state
     d = 1.0 - x
     assert guarded == math.log10(d * d)
@@ -188,9 +195,10 @@ def test_results_are_identical_in_another_process() -> None:
         "gs = pickle.loads(sys.stdin.buffer.read())\n"
         "print(repr(f.evaluate_batch(gs, f.resolve({'segments': 5}))['error'].tolist()))\n"
     )
-    proc = subprocess.run([sys.executable, "-c", code], input=pickle.dumps(genomes),
-                          capture_output=True, check=True)
-    assert eval(proc.stdout.decode()) == here  # noqa: S307 - our own repr of floats
+    proc = subprocess.run(
+        [sys.executable, "-c", code], input=pickle.dumps(genomes), capture_output=True, check=True
+    )
+    assert eval(proc.stdout.decode()) == here
 
 
 def test_connections_count_nonzero_entries() -> None:

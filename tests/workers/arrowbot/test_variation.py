@@ -28,8 +28,9 @@ def close_to(count: int, total: int, p: float) -> bool:
 
 def mixed(n: int = 3) -> ArrowbotGenome:
     """A genome with both zero and nonzero controller entries."""
-    return ArrowbotGenome((1, 0, 3)[:n] + (0,) * max(0, n - 3),
-                          tuple(((i % 3) - 1) for i in range(2 * n * n)))
+    return ArrowbotGenome(
+        (1, 0, 3)[:n] + (0,) * max(0, n - 3), tuple(((i % 3) - 1) for i in range(2 * n * n))
+    )
 
 
 def test_defaults_follow_the_original_code() -> None:
@@ -63,7 +64,7 @@ def test_code_mutation_mostly_adds_connections_and_never_flips() -> None:
         ops[op] += 1
         diff = [(a, b) for a, b in zip(parent.controller, child.controller, strict=True) if a != b]
         assert len(diff) == 1
-        (before, after), = diff
+        ((before, after),) = diff
         if op == "controller-modify":
             assert (before, after) == (0, 1)
         elif op == "controller-insert":
@@ -85,8 +86,11 @@ def test_text_mutation_flips_signs() -> None:
         child, op = FAMILY.mutate(parent, stream, p)
         ops[op] += 1
         if op == "controller-flip":
-            (i,) = [i for i, (a, b) in enumerate(zip(parent.controller, child.controller,
-                                                     strict=True)) if a != b]
+            (i,) = [
+                i
+                for i, (a, b) in enumerate(zip(parent.controller, child.controller, strict=True))
+                if a != b
+            ]
             assert child.controller[i] == -parent.controller[i] != 0
     assert close_to(ops["controller-flip"], SAMPLES // 4, 0.8)
 
@@ -152,11 +156,13 @@ def test_morphology_jump_redraws_everything_uniformly() -> None:
 
 def test_probability_of_a_morphology_mutation() -> None:
     stream = DefaultStream.seeded(7)
-    ops = Counter(FAMILY.mutate(mixed(), stream, params(p_morphology=0.2))[1]
-                  for _ in range(SAMPLES))
+    ops = Counter(
+        FAMILY.mutate(mixed(), stream, params(p_morphology=0.2))[1] for _ in range(SAMPLES)
+    )
     assert close_to(ops["morphology-move"], SAMPLES, 0.2)
-    never = Counter(FAMILY.mutate(mixed(), stream, params(p_morphology=0.0))[1]
-                    for _ in range(2000))
+    never = Counter(
+        FAMILY.mutate(mixed(), stream, params(p_morphology=0.0))[1] for _ in range(2000)
+    )
     assert not any(op.startswith("morphology") for op in never)
 
 

@@ -29,6 +29,11 @@ GUARD_INTERVAL = 40
 GUARD_LIMIT = 100.0
 """A state component of at least this magnitude at a guarded call freezes the run."""
 
+WORKING_SET = 400_000
+"""Doubles the integration's arrays may hold at once (about 3 MB; N (N + 10) per run): larger
+batches are integrated in chunks, because arrays that fall out of the cache cost more than the
+extra numpy calls."""
+
 
 def evaluate_batch(genomes: Sequence[ArrowbotGenome], params: Params) -> dict[str, np.ndarray]:
     """Evaluate genomes: ``error`` (log10 pointing error) and ``connections`` per genome."""
@@ -38,13 +43,19 @@ def evaluate_batch(genomes: Sequence[ArrowbotGenome], params: Params) -> dict[st
         return {"error": np.zeros(0), "connections": np.zeros(0)}
     morphology = np.array([g.morphology for g in genomes], dtype=np.int64).reshape(count, n)
     controller = np.array([g.controller for g in genomes], dtype=np.int64).reshape(count, 2 * n * n)
-    final = integrate(
-        morphology,
-        controller,
-        n,
-        dt=params["dt"],
-        steps=steps_for(params),
-        guard=params["divergence_guard"],
+    per_chunk = max(1, WORKING_SET // (n * n * (n + 10)))
+    final = np.concatenate(
+        [
+            integrate(
+                morphology[start : start + per_chunk],
+                controller[start : start + per_chunk],
+                n,
+                dt=params["dt"],
+                steps=steps_for(params),
+                guard=params["divergence_guard"],
+            )
+            for start in range(0, count, per_chunk)
+        ]
     )
     squared = pointing_errors(final, n).reshape(count, n)
     if params["error_form"] == "mean-log":
@@ -93,34 +104,35 @@ def integrate(
 ) -> np.ndarray:
     """Integrate every (genome, target) run from r(0) = 0; returns the final states.
 
-    Row ``b * n + k`` of the result is genome b's run towards target ``e_k``.
+    Row ``b * n + k`` of the result is genome b's run towards target ``e_k``. Internally the
+    state is component-major, (n, rows), so that every operation reads contiguous memory.
     """
     count = morphology.shape[0]
     w, phi = system_matrices(morphology, controller, n)
     rows = count * n
-    # psi for the run towards e_k is W e_k, column k of W.
-    psi = np.ascontiguousarray(w.transpose(0, 2, 1).reshape(rows, n), dtype=np.float64)
+    # psi[i, b*n + k] = W[b, i, k]: the run towards e_k is driven by column k of W.
+    psi = np.ascontiguousarray(w.transpose(1, 0, 2).reshape(n, rows), dtype=np.float64)
+    # cols[j][i, b*n + k] = Phi[b, i, j], the coefficient of x_j in component i.
     phi_rows = np.repeat(phi.astype(np.float64), n, axis=0)
-    cols = [np.ascontiguousarray(phi_rows[:, :, j]) for j in range(n)]
+    cols = [np.ascontiguousarray(phi_rows[:, :, j].T) for j in range(n)]
 
     half, b6, b3 = dt / 2, dt / 6, dt / 3
-    x = np.zeros((rows, n))
-    result = np.empty((rows, n))
-    index = np.arange(rows)  # which original row each working row is
-    k1, k2, k3, k4 = (np.empty((rows, n)) for _ in range(4))
-    stage, tmp = np.empty((rows, n)), np.empty((rows, n))
+    x = np.zeros((n, rows))
+    result = np.empty((n, rows))
+    index = np.arange(rows)  # which original row each working column is
+    k1, k2, k3, k4, stage, tmp = (np.empty((n, rows)) for _ in range(6))
 
     def rhs(state: np.ndarray, out: np.ndarray) -> None:
         # ((psi_i + phi_i0 x_0) + phi_i1 x_1) + ... in this order, for bit-exact sums.
-        np.multiply(cols[0], state[:, 0:1], out=tmp)
+        np.multiply(cols[0], state[0], out=tmp)
         np.add(psi, tmp, out=out)
         for jj in range(1, n):
-            np.multiply(cols[jj], state[:, jj : jj + 1], out=tmp)
+            np.multiply(cols[jj], state[jj], out=tmp)
             np.add(out, tmp, out=out)
 
     call = 0
     for _ in range(steps):
-        if x.shape[0] == 0:
+        if x.shape[1] == 0:
             break
         rhs(x, k1)
         np.multiply(k1, half, out=stage)
@@ -134,12 +146,12 @@ def integrate(
         call += 4
         frozen = None
         if guard and call % GUARD_INTERVAL == 0:
-            hit = np.abs(stage).max(axis=1) >= GUARD_LIMIT
+            hit = np.abs(stage).max(axis=0) >= GUARD_LIMIT
             if hit.any():
                 frozen = hit
         rhs(stage, k4)
         if frozen is not None:
-            k4[frozen] = 0.0
+            k4[:, frozen] = 0.0
         # x <- ((b6 k1 + b3 k2) + (b3 k3 + b6 k4)) + x, the compiled original's order.
         np.multiply(k1, b6, out=k1)
         np.multiply(k2, b3, out=k2)
@@ -150,14 +162,14 @@ def integrate(
         np.add(k1, k3, out=k1)
         np.add(k1, x, out=x)
         if frozen is not None:
-            result[index[frozen]] = x[frozen]
+            result[:, index[frozen]] = x[:, frozen]
             keep = ~frozen
-            x, psi, index = x[keep], psi[keep], index[keep]
-            cols = [c[keep] for c in cols]
-            live = x.shape[0]
-            k1, k2, k3, k4, stage, tmp = (np.empty((live, n)) for _ in range(6))
-    result[index] = x
-    return result
+            x, psi, index = x[:, keep], psi[:, keep], index[keep]
+            cols = [c[:, keep] for c in cols]
+            live = x.shape[1]
+            k1, k2, k3, k4, stage, tmp = (np.empty((n, live)) for _ in range(6))
+    result[:, index] = x
+    return np.ascontiguousarray(result.T)
 
 
 def pointing_errors(final: np.ndarray, n: int) -> np.ndarray:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from array import array
 from dataclasses import dataclass
 from typing import Any
 
@@ -57,8 +58,8 @@ def check_genome(morphology: Any, controller: Any, segments: int) -> ArrowbotGen
 
 
 def encode(genome: ArrowbotGenome) -> bytes:
-    """One byte for N, N morphology bytes, then 2N² controller bytes (value + 1)."""
-    return bytes((genome.segments, *genome.morphology, *(c + 1 for c in genome.controller)))
+    """One byte for N, N morphology bytes, then 2N² controller bytes (signed: 0xff is -1)."""
+    return bytes((genome.segments, *genome.morphology)) + array("b", genome.controller).tobytes()
 
 
 def decode(data: bytes, segments: int) -> ArrowbotGenome:
@@ -70,8 +71,10 @@ def decode(data: bytes, segments: int) -> ArrowbotGenome:
             f"got {len(data)} (first byte {data[0] if data else None})"
         )
     morphology = tuple(data[1 : 1 + n])
-    controller = tuple(b - 1 for b in data[1 + n :])
-    if max(morphology, default=0) > n or any(c > 1 for c in controller):
+    signed = array("b")
+    signed.frombytes(data[1 + n :])
+    controller = tuple(signed)
+    if max(morphology, default=0) > n or max(controller) > 1 or min(controller) < -1:
         raise GenomeFormatError(f"arrowbot genome bytes: values out of range for N={n}")
     return ArrowbotGenome(morphology, controller)
 

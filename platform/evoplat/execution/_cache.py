@@ -1,0 +1,63 @@
+"""A per-process memo of evaluations: evaluation is deterministic, so a genome already
+evaluated (with the same evaluation parameters) needs no second simulation.
+
+Stochastic Pareto runs re-make the same children again and again once their front settles
+(a run's children repeat 90-98% of the time in the Arrowbot experiments), so this saves most
+of the evaluation work. Worker processes stay warm between tasks, and so does their memo.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Hashable, Sequence
+from typing import Any
+
+from evoplat.families import Metrics
+
+MAX_ENTRIES = 250_000
+"""Entries kept per process; when full, the older half is dropped."""
+
+
+class EvaluationCache:
+    """Metrics by (evaluation key, genome bytes)."""
+
+    def __init__(self, max_entries: int = MAX_ENTRIES):
+        self.max_entries = max_entries
+        self._entries: dict[tuple[Hashable, bytes], Metrics] = {}
+        self.hits = 0
+        self.misses = 0
+
+    def evaluate(
+        self,
+        key: Hashable,
+        data: Sequence[bytes],
+        genomes: Sequence[Any],
+        run: Callable[[Sequence[Any]], list[Metrics]],
+    ) -> list[Metrics]:
+        """Metrics for ``genomes`` (whose bytes are ``data``), running ``run`` on the misses
+        only (each distinct genome once)."""
+        entries = self._entries
+        out: list[Metrics | None] = [entries.get((key, blob)) for blob in data]
+        missing: dict[bytes, list[int]] = {}
+        for i, found in enumerate(out):
+            if found is None:
+                missing.setdefault(data[i], []).append(i)
+        self.hits += len(out) - sum(len(v) for v in missing.values())
+        if missing:
+            firsts = [positions[0] for positions in missing.values()]
+            fresh = run([genomes[i] for i in firsts])
+            self.misses += len(firsts)
+            for (blob, positions), metrics in zip(missing.items(), fresh, strict=True):
+                for i in positions:
+                    out[i] = metrics
+                entries[(key, blob)] = metrics
+            if len(entries) > self.max_entries:
+                for old in list(entries)[: len(entries) // 2]:
+                    del entries[old]
+        return out  # type: ignore[return-value]
+
+    def clear(self) -> None:
+        self._entries.clear()
+
+
+PROCESS_CACHE = EvaluationCache()
+"""The memo of this process (each Ray worker has its own)."""
