@@ -55,9 +55,13 @@ def db_url(request: pytest.FixtureRequest) -> str:
 
 @pytest.fixture(scope="session")
 def ray_cluster() -> Iterator[None]:
-    """One small local Ray for the whole session (2 workers)."""
+    """One small local Ray for the whole session (2 workers). Its workers can import the
+    test stand-in family (``stubs:family``)."""
     from evoplat.execution import ray_executor
 
+    os.environ["PYTHONPATH"] = os.pathsep.join(
+        [str(ROOT / "tests"), *filter(None, [os.environ.get("PYTHONPATH")])]
+    )
     executor = ray_executor(num_cpus=2)
     try:
         yield None

@@ -24,6 +24,7 @@ from evoplat.cli._common import (
     stop_on_signals,
 )
 from evoplat.cli._progress import DriverProgress
+from evoplat.cli._status import effective_status
 from evoplat.driver import Driver, WorkSummary, submit
 from evoplat.execution import Executor, InlineExecutor, ray_executor
 from evoplat.jobs import load_job
@@ -57,6 +58,16 @@ def _executor(inline: bool, ray_address: str | None, workers: int | None) -> Exe
     return ray_executor(ray_address, workers)
 
 
+def _claimable(store: SqlStore, experiment_id: int | None, statuses: tuple[str, ...]) -> int:
+    """Runs a driver could take now: with one of ``statuses``, or held by a dead driver."""
+    runs = store.runs(experiment_id)
+    return sum(
+        1
+        for r in runs
+        if r.status in statuses or (r.status == "running" and effective_status(r) != "running")
+    )
+
+
 def _drive(
     store: SqlStore,
     *,
@@ -69,6 +80,8 @@ def _drive(
     quiet: bool,
     lease_seconds: float,
 ) -> WorkSummary:
+    if _claimable(store, experiment_id, statuses) == 0:
+        return WorkSummary()  # nothing to do: do not start Ray
     executor = _executor(inline, ray_address, workers)
     try:
         progress = DriverProgress(enabled=not quiet)
@@ -96,13 +109,14 @@ def _drive(
 def _report(
     summary: WorkSummary, store: SqlStore, db: str | None, experiment: ExperimentRecord | None
 ) -> None:
-    rate = summary.genomes / summary.seconds if summary.seconds > 0 else 0.0
-    out.print(
-        f"worked {len(summary.finished)} runs to the end in {summary.seconds:.1f} s: "
-        f"{summary.generations} generations, {summary.genomes} genomes recorded "
-        f"({rate:,.0f} genomes/s)",
-        markup=False,
-    )
+    if summary.generations or summary.finished:
+        rate = summary.genomes / summary.seconds if summary.seconds > 0 else 0.0
+        out.print(
+            f"worked {len(summary.finished)} runs to the end in {summary.seconds:.1f} s: "
+            f"{summary.generations} generations, {summary.genomes} genomes recorded "
+            f"({rate:,.0f} genomes/s)",
+            markup=False,
+        )
     out.print(f"results: {store.url}", markup=False)
     if experiment is None:
         return
@@ -165,6 +179,14 @@ def run(
             quiet=quiet,
             lease_seconds=lease_seconds,
         )
+        if not created and not summary.finished and not summary.failed:
+            counts = store.run_counts(experiment.id)
+            out.print(
+                "nothing to do: "
+                + ", ".join(f"{n} {s}" for s, n in sorted(counts.items()))
+                + (" (runs held by live drivers)" if counts.get("running") else ""),
+                markup=False,
+            )
         _report(summary, store, db, experiment)
         if summary.failed:
             raise typer.Exit(1)

@@ -1,0 +1,117 @@
+"""Exact resume after a real SIGKILL of a real driver process (`evoplat run` on local Ray)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import sqlite3
+import subprocess
+import time
+from pathlib import Path
+
+import psutil
+import pytest
+
+from conftest import write_job
+from dbdump import assert_same_results
+from evoplat.driver import Driver, submit
+from evoplat.execution import InlineExecutor
+from evoplat.jobs import load_job
+from evoplat.store import open_store
+
+pytestmark = [pytest.mark.slow, pytest.mark.crash]
+
+JOB = """
+[experiment]
+name = "crash"
+seed = 5
+replicates = 2
+generations = 1500
+
+[family]
+name = "arrowbot"
+segments = 3
+
+[algorithm]
+name = "stochastic-pareto"
+population = 30
+
+[sweep]
+"family.p_morphology" = [0.0, 0.2]
+
+[execution]
+task_seconds = 0.2
+"""
+
+TOTAL = 4 * 1501
+
+
+def recorded(db: Path) -> int:
+    if not db.exists():
+        return 0
+    try:
+        with sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=5) as conn:
+            row = conn.execute("SELECT coalesce(sum(generation + 1), 0) FROM runs").fetchone()
+    except sqlite3.OperationalError:
+        return 0
+    return int(row[0])
+
+
+def kill_tree(proc: subprocess.Popen[bytes]) -> None:
+    """SIGKILL the driver itself (nothing gets to clean up), then whatever it left behind."""
+    try:
+        children = psutil.Process(proc.pid).children(recursive=True)
+    except psutil.NoSuchProcess:
+        children = []
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    time.sleep(0.5)
+    for child in children:
+        try:
+            child.kill()
+        except psutil.NoSuchProcess:
+            pass
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory: pytest.TempPathFactory) -> str:
+    folder = tmp_path_factory.mktemp("reference")
+    url = f"sqlite:///{folder / 'reference.db'}"
+    store = open_store(url)
+    exp, _ = submit(store, load_job(write_job(folder, JOB)))
+    Driver(store, InlineExecutor()).work(experiment_id=exp.id)
+    store.close()
+    return url
+
+
+@pytest.mark.parametrize("fraction", [0.1, 0.5, 0.9])
+def test_sigkill_then_resume_equals_the_uninterrupted_run(
+    reference: str, tmp_path: Path, evoplat_bin: str, fraction: float
+) -> None:
+    job = write_job(tmp_path, JOB)
+    db = tmp_path / "crash.db"
+    proc = subprocess.Popen(
+        [evoplat_bin, "run", str(job), "--db", str(db), "--quiet", "--workers", "2"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+    )
+    deadline = time.monotonic() + 120
+    while recorded(db) < fraction * TOTAL:
+        assert proc.poll() is None, proc.stderr.read().decode() if proc.stderr else ""
+        assert time.monotonic() < deadline, "the run did not get far enough"
+        time.sleep(0.02)
+    kill_tree(proc)
+    at_kill = recorded(db)
+    assert 0 < at_kill < TOTAL, "killed too late: the run had finished"
+
+    status = subprocess.run([evoplat_bin, "status", "--db", str(db), "--json"],
+                            capture_output=True, text=True, check=True)
+    assert '"interrupted"' in status.stdout and '"running"' not in status.stdout
+
+    start = time.monotonic()
+    resumed = subprocess.run([evoplat_bin, "resume", "--db", str(db), "--quiet", "--workers",
+                              "2"], capture_output=True, text=True, timeout=300)
+    assert resumed.returncode == 0, resumed.stderr
+    # The dead driver is recognised at once: no waiting for its 60 s lease to expire.
+    assert time.monotonic() - start < 55
+    assert recorded(db) == TOTAL
+    assert_same_results(reference, f"sqlite:///{db}")

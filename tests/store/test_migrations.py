@@ -1,0 +1,80 @@
+"""The schema comes from Alembic: models and migrations agree, other revisions are refused."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import pytest
+import sqlalchemy as sa
+from alembic.autogenerate import compare_metadata
+from alembic.runtime.migration import MigrationContext
+
+from evoplat.errors import SchemaMismatchError
+from evoplat.store import SqlStore, open_store
+from evoplat.store._models import Base
+from evoplat.store._schema import head_revision
+
+FIXTURES = Path(__file__).parent / "fixtures"
+
+
+def test_models_and_migrations_agree(db_url: str) -> None:
+    store = open_store(db_url)
+    store.close()
+    engine = sa.create_engine(db_url)
+    with engine.connect() as conn:
+        diff = compare_metadata(MigrationContext.configure(conn), Base.metadata)
+    engine.dispose()
+    assert diff == []
+
+
+def test_views_exist(db_url: str) -> None:
+    store = open_store(db_url)
+    assert store.execute_raw_for_tests("SELECT count(*) FROM population") == [(0,)]
+    assert store.execute_raw_for_tests("SELECT count(*) FROM fronts") == [(0,)]
+    store.close()
+
+
+def test_an_empty_database_is_created_only_when_asked(sqlite_url: str) -> None:
+    with pytest.raises(SchemaMismatchError, match="run: evoplat db upgrade"):
+        open_store(sqlite_url, initialize=False)
+    store = open_store(sqlite_url)
+    assert store.schema() == (head_revision(), head_revision(), False)
+    store.close()
+
+
+def test_a_newer_revision_is_refused(db_url: str) -> None:
+    open_store(db_url).close()
+    engine = sa.create_engine(db_url)
+    with engine.begin() as conn:
+        conn.execute(sa.text("UPDATE alembic_version SET version_num = '9999'"))
+    engine.dispose()
+    with pytest.raises(SchemaMismatchError, match="newer than this evoplat knows"):
+        open_store(db_url)
+
+
+def test_a_foreign_database_is_refused(sqlite_url: str) -> None:
+    engine = sa.create_engine(sqlite_url)
+    with engine.begin() as conn:
+        conn.execute(sa.text("CREATE TABLE something (x INTEGER)"))
+    engine.dispose()
+    with pytest.raises(SchemaMismatchError, match="not an evoplat database"):
+        open_store(sqlite_url)
+    with pytest.raises(SchemaMismatchError, match="not an evoplat database"):
+        SqlStore(sqlite_url).upgrade_schema()
+
+
+def test_the_committed_revision_0001_database_opens_and_reads(tmp_path: Path) -> None:
+    """A database written at revision 0001 (tests/store/fixtures/rev0001.db) stays readable;
+    later revisions upgrade it in this test."""
+    copy = tmp_path / "old.db"
+    shutil.copy(FIXTURES / "rev0001.db", copy)
+    store = SqlStore(f"sqlite:///{copy}")
+    before, after = store.upgrade_schema()
+    assert after == head_revision()
+    exp = store.experiment("small")
+    runs = store.runs(exp.id)
+    assert len(runs) == 4 and {r.status for r in runs} == {"finished"}
+    assert len(list(store.rows("genomes", [runs[0].id]))) > 12
+    assert len(list(store.rows("population", [runs[0].id]))) == 13 * 12
+    store.close()
