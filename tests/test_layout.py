@@ -10,7 +10,6 @@ import tomllib
 from pathlib import Path
 
 import yaml
-
 from conftest import ROOT
 
 
@@ -25,8 +24,9 @@ def test_stdlib_platform_module_still_imports_from_the_root() -> None:
         "assert hasattr(platform, 'system'), platform; "
         "import evoplat, evoplat_workers; print(platform.system())"
     )
-    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
-                         text=True, check=True)
+    out = subprocess.run(
+        [sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True
+    )
     assert out.stdout.strip()
 
 
@@ -34,8 +34,9 @@ def test_import_boundaries() -> None:
     """evoplat_workers sees only the family contract; only evoplat.execution imports ray;
     only evoplat.store imports the ORM; evoplat never imports evoplat_workers."""
     lint = Path(sys.executable).parent / "lint-imports"
-    proc = subprocess.run([str(lint), str(ROOT / "pyproject.toml")], cwd=ROOT,
-                          capture_output=True, text=True)
+    proc = subprocess.run(
+        [str(lint), str(ROOT / "pyproject.toml")], cwd=ROOT, capture_output=True, text=True
+    )
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "broken" not in proc.stdout.lower().replace("0 broken", "")
 

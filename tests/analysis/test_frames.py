@@ -36,13 +36,15 @@ def test_frames(database: str) -> None:
     genomes = ea.genomes_frame(database, "small")
     assert genomes.groupby("run_id").genome_id.apply(lambda s: list(s) == list(range(len(s)))).all()
     assert {"error", "connections", "genome", "operator"} <= set(genomes.columns)
-    assert ea.population_frame(database, "small").groupby(["run_id", "generation"]).size().eq(
-        12
-    ).all()
+    assert (
+        ea.population_frame(database, "small").groupby(["run_id", "generation"]).size().eq(12).all()
+    )
     fronts = ea.fronts_frame(database, "small")
     merged = fronts.merge(gens, on=["run_id", "generation"])
-    assert (merged.groupby(["run_id", "generation"]).size() ==
-            merged.groupby(["run_id", "generation"]).front_size.first()).all()
+    assert (
+        merged.groupby(["run_id", "generation"]).size()
+        == merged.groupby(["run_id", "generation"]).front_size.first()
+    ).all()
     assert ea.failures_frame(database, "small").empty
 
 
@@ -53,7 +55,7 @@ def test_ancestry_goes_back_to_an_initial_genome(database: str) -> None:
     assert chain.depth.tolist() == list(range(len(chain)))
     assert chain.genome_id.iloc[0] == last.best_genome_id
     assert chain.parent_id.iloc[-1] != chain.parent_id.iloc[-1]  # NaN: an initial genome
-    assert (chain.parent_id.iloc[:-1].astype(int).tolist() == chain.genome_id.iloc[1:].tolist())
+    assert chain.parent_id.iloc[:-1].astype(int).tolist() == chain.genome_id.iloc[1:].tolist()
     assert chain.birth_generation.is_monotonic_decreasing
     assert (chain.lineage_id == chain.genome_id.iloc[-1]).all()
 

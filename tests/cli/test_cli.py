@@ -9,16 +9,18 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
+from conftest import ROOT, SMALL_JOB, write_job
 from typer.testing import CliRunner
 
-from conftest import ROOT, SMALL_JOB, write_job
 from evoplat.cli import app
 from evoplat.store import open_store
 
 runner = CliRunner()
 
-BASELINE_N3 = {"morphology": [1, 2, 3], "controller": [1, 0, 0, 0, 1, 0, 0, 0, 1,
-                                                       0, 0, 0, 0, 0, 0, 0, 0, 0]}
+BASELINE_N3 = {
+    "morphology": [1, 2, 3],
+    "controller": [1, 0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0, 0, 0],
+}
 
 
 def cli(*args: str, input: str | None = None) -> tuple[int, str, str]:
@@ -33,7 +35,7 @@ def db(tmp_path: Path) -> str:
 
 @pytest.fixture
 def finished(db: str, small_job: Path) -> str:
-    code, out, err = cli("run", str(small_job), "--db", db, "--inline", "--quiet")
+    code, _out, err = cli("run", str(small_job), "--db", db, "--inline", "--quiet")
     assert code == 0, err
     return db
 
@@ -41,8 +43,17 @@ def finished(db: str, small_job: Path) -> str:
 def test_help_everywhere() -> None:
     code, out, _ = cli("--help")
     assert code == 0
-    for command in ("run", "submit", "work", "resume", "status", "show", "export", "evaluate",
-                    "db"):
+    for command in (
+        "run",
+        "submit",
+        "work",
+        "resume",
+        "status",
+        "show",
+        "export",
+        "evaluate",
+        "db",
+    ):
         assert command in out
         code, text, _ = cli(command, "--help")
         assert code == 0 and "Usage" in text
@@ -64,16 +75,26 @@ def test_run_records_and_says_where_and_how_to_look(db: str, small_job: Path) ->
 
 
 def test_run_overrides_and_name(db: str, small_job: Path) -> None:
-    code, out, err = cli("run", str(small_job), "--db", db, "--inline", "--quiet",
-                         "--set", "family.segments=2", "--set", "experiment.replicates=1",
-                         "--name", "two")
+    code, _out, err = cli(
+        "run",
+        str(small_job),
+        "--db",
+        db,
+        "--inline",
+        "--quiet",
+        "--set",
+        "family.segments=2",
+        "--set",
+        "experiment.replicates=1",
+        "--name",
+        "two",
+    )
     assert code == 0, err
     store = open_store(db)
     runs = store.runs(store.experiment("two").id)
     assert len(runs) == 2 and {r.params["family"]["segments"] for r in runs} == {2}
     store.close()
-    code, _, err = cli("run", str(small_job), "--db", db, "--inline", "--quiet",
-                       "--name", "two")
+    code, _, err = cli("run", str(small_job), "--db", db, "--inline", "--quiet", "--name", "two")
     assert code == 2 and "already exists" in err and "--name" in err
 
 
@@ -91,7 +112,7 @@ def test_a_bad_job_is_one_line_and_creates_nothing(
 ) -> None:
     job = write_job(tmp_path, SMALL_JOB.replace(old, new), "bad.toml")
     db = tmp_path / "never.db"
-    code, out, err = cli("run", str(job), "--db", str(db), "--inline")
+    code, _out, err = cli("run", str(job), "--db", str(db), "--inline")
     assert code == 2
     lines = err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0], err
@@ -149,12 +170,15 @@ def test_show(finished: str) -> None:
 @pytest.mark.parametrize("fmt", ["parquet", "csv"])
 def test_export(finished: str, tmp_path: Path, fmt: str) -> None:
     out_dir = tmp_path / "export"
-    code, out, err = cli("export", "small", "--out", str(out_dir), "--db", finished,
-                         "--format", fmt)
+    code, _out, err = cli(
+        "export", "small", "--out", str(out_dir), "--db", finished, "--format", fmt
+    )
     assert code == 0, err
     read = pd.read_parquet if fmt == "parquet" else pd.read_csv
-    files = {name: read(out_dir / f"{name}.{fmt}") for name in
-             ("runs", "generations", "genomes", "population", "fronts")}
+    files = {
+        name: read(out_dir / f"{name}.{fmt}")
+        for name in ("runs", "generations", "genomes", "population", "fronts")
+    }
     assert sorted(p.name for p in out_dir.iterdir()) == sorted(f"{n}.{fmt}" for n in files)
     runs = files["runs"]
     assert len(runs) == 4 and "family.p_morphology" in runs.columns
@@ -165,20 +189,31 @@ def test_export(finished: str, tmp_path: Path, fmt: str) -> None:
     )
     assert len(gens) == 4 * 13
     genomes = files["genomes"]
-    assert {"run_id", "genome_id", "parent_id", "birth_generation", "operator", "error",
-            "connections", "genome"} <= set(genomes.columns)
+    assert {
+        "run_id",
+        "genome_id",
+        "parent_id",
+        "birth_generation",
+        "operator",
+        "error",
+        "connections",
+        "genome",
+    } <= set(genomes.columns)
     assert set(json.loads(genomes["genome"].iloc[0])) == {"morphology", "controller"}
     assert len(files["population"]) == 4 * 13 * 12
     fronts = files["fronts"]
-    assert (fronts.groupby(["run_id", "generation"]).size() == gens.set_index(
-        ["run_id", "generation"])["front_size"]).all()
+    assert (
+        fronts.groupby(["run_id", "generation"]).size()
+        == gens.set_index(["run_id", "generation"])["front_size"]
+    ).all()
     code, _, err = cli("export", "nope", "--out", str(tmp_path / "x"), "--db", finished)
     assert code == 2 and "no experiment" in err
 
 
 def test_evaluate_reads_json_lines(tmp_path: Path) -> None:
-    lines = "\n".join(json.dumps(g) for g in [BASELINE_N3, {"morphology": [0, 0, 0],
-                                                              "controller": [0] * 18}])
+    lines = "\n".join(
+        json.dumps(g) for g in [BASELINE_N3, {"morphology": [0, 0, 0], "controller": [0] * 18}]
+    )
     code, out, err = cli("evaluate", "arrowbot", "--set", "segments=3", input=lines + "\n")
     assert code == 0, err
     first, second = (json.loads(line) for line in out.strip().splitlines())
@@ -234,13 +269,27 @@ def test_resume_with_nothing_to_do(finished: str) -> None:
 def test_the_console_script_runs_the_quickstart_on_ray(tmp_path: Path, evoplat_bin: str) -> None:
     env = dict(os.environ)
     proc = subprocess.run(
-        [evoplat_bin, "run", str(ROOT / "jobs" / "quickstart.toml"), "--set",
-         "experiment.generations=10", "--set", "experiment.replicates=1", "--workers", "2"],
-        cwd=tmp_path, capture_output=True, text=True, env=env, timeout=300,
+        [
+            evoplat_bin,
+            "run",
+            str(ROOT / "jobs" / "quickstart.toml"),
+            "--set",
+            "experiment.generations=10",
+            "--set",
+            "experiment.replicates=1",
+            "--workers",
+            "2",
+        ],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
     )
     assert proc.returncode == 0, proc.stderr
     assert "worked 2 runs to the end" in proc.stdout
     assert (tmp_path / "evoplat.db").exists()
-    status = subprocess.run([evoplat_bin, "status", "--json"], cwd=tmp_path,
-                            capture_output=True, text=True, check=True)
+    status = subprocess.run(
+        [evoplat_bin, "status", "--json"], cwd=tmp_path, capture_output=True, text=True, check=True
+    )
     assert {r["status"] for r in json.loads(status.stdout)} == {"finished"}

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import sqlite3
@@ -11,9 +12,9 @@ from pathlib import Path
 
 import psutil
 import pytest
-
 from conftest import write_job
 from dbdump import assert_same_results
+
 from evoplat.driver import Driver, submit
 from evoplat.execution import InlineExecutor
 from evoplat.jobs import load_job
@@ -67,10 +68,8 @@ def kill_tree(proc: subprocess.Popen[bytes]) -> None:
     proc.wait()
     time.sleep(0.5)
     for child in children:
-        try:
+        with contextlib.suppress(psutil.NoSuchProcess):
             child.kill()
-        except psutil.NoSuchProcess:
-            pass
 
 
 @pytest.fixture(scope="module")
@@ -92,7 +91,8 @@ def test_sigkill_then_resume_equals_the_uninterrupted_run(
     db = tmp_path / "crash.db"
     proc = subprocess.Popen(
         [evoplat_bin, "run", str(job), "--db", str(db), "--quiet", "--workers", "2"],
-        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
     )
     deadline = time.monotonic() + 120
     while recorded(db) < fraction * TOTAL:
@@ -103,13 +103,21 @@ def test_sigkill_then_resume_equals_the_uninterrupted_run(
     at_kill = recorded(db)
     assert 0 < at_kill < TOTAL, "killed too late: the run had finished"
 
-    status = subprocess.run([evoplat_bin, "status", "--db", str(db), "--json"],
-                            capture_output=True, text=True, check=True)
+    status = subprocess.run(
+        [evoplat_bin, "status", "--db", str(db), "--json"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     assert '"interrupted"' in status.stdout and '"running"' not in status.stdout
 
     start = time.monotonic()
-    resumed = subprocess.run([evoplat_bin, "resume", "--db", str(db), "--quiet", "--workers",
-                              "2"], capture_output=True, text=True, timeout=300)
+    resumed = subprocess.run(
+        [evoplat_bin, "resume", "--db", str(db), "--quiet", "--workers", "2"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert resumed.returncode == 0, resumed.stderr
     # The dead driver is recognised at once: no waiting for its 60 s lease to expire.
     assert time.monotonic() - start < 55

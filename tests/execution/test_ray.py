@@ -5,9 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-
 from conftest import write_job
 from dbdump import assert_same_results
+
 from evoplat.driver import Driver, submit
 from evoplat.errors import ClusterUnavailableError
 from evoplat.execution import InlineExecutor, ray_executor
@@ -41,7 +41,9 @@ def test_a_sweep_through_ray_records_what_inline_records(
 def test_failing_evaluations_on_ray_are_retried_recorded_and_fail_the_run(
     ray_cluster: None, sqlite_url: str, tmp_path: Path
 ) -> None:
-    job = write_job(tmp_path, """
+    job = write_job(
+        tmp_path,
+        """
         [experiment]
         name = "failing"
         generations = 3
@@ -54,7 +56,8 @@ def test_failing_evaluations_on_ray_are_retried_recorded_and_fail_the_run(
         [execution]
         unit = "generation"
         max_attempts = 2
-    """)
+    """,
+    )
     store = open_store(sqlite_url)
     exp, _ = submit(store, load_job(job))
     executor = ray_executor()
@@ -70,7 +73,7 @@ def test_failing_evaluations_on_ray_are_retried_recorded_and_fail_the_run(
 
 
 def test_an_address_that_does_not_answer_fails_fast() -> None:
-    with pytest.raises(ClusterUnavailableError, match="no Ray cluster answers at 127.0.0.1:1"):
+    with pytest.raises(ClusterUnavailableError, match=r"no Ray cluster answers at 127\.0\.0\.1:1"):
         from evoplat.execution._ray import _check_reachable
 
         _check_reachable("127.0.0.1:1")

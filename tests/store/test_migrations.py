@@ -70,7 +70,7 @@ def test_the_committed_revision_0001_database_opens_and_reads(tmp_path: Path) ->
     copy = tmp_path / "old.db"
     shutil.copy(FIXTURES / "rev0001.db", copy)
     store = SqlStore(f"sqlite:///{copy}")
-    before, after = store.upgrade_schema()
+    _before, after = store.upgrade_schema()
     assert after == head_revision()
     exp = store.experiment("small")
     runs = store.runs(exp.id)

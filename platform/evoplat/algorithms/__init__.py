@@ -5,7 +5,14 @@ from __future__ import annotations
 from evoplat.algorithms._contract import Algorithm, Individual, Outcome
 from evoplat.algorithms._registry import ALGORITHMS, load_algorithm
 from evoplat.algorithms._stochastic_pareto import StochasticPareto
-from evoplat.algorithms._streams import RNG_MODES, DefaultStream, make_stream, restore_stream
+from evoplat.algorithms._streams import (
+    RNG_MODES,
+    DefaultStream,
+    LegacyStream,
+    Stream,
+    make_stream,
+    restore_stream,
+)
 
 __all__ = [
     "ALGORITHMS",
@@ -13,8 +20,10 @@ __all__ = [
     "Algorithm",
     "DefaultStream",
     "Individual",
+    "LegacyStream",
     "Outcome",
     "StochasticPareto",
+    "Stream",
     "load_algorithm",
     "make_stream",
     "restore_stream",

@@ -69,6 +69,8 @@ class Algorithm(ABC):
 
     name: ClassVar[str]
     params: ClassVar[tuple[ParamSpec, ...]]
+    legacy_rng: ClassVar[bool] = False
+    """Whether the algorithm can replay the original evolution server (rng = "evs-legacy")."""
 
     @classmethod
     def resolve(cls, raw: Mapping[str, Any], family: Family[Any]) -> dict[str, Any]:

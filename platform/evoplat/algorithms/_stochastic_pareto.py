@@ -23,7 +23,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from evoplat.algorithms._contract import Algorithm, Individual, Outcome
-from evoplat.algorithms._streams import DefaultStream, make_stream, restore_stream
+from evoplat.algorithms._streams import LegacyStream, Stream, make_stream, restore_stream
 from evoplat.errors import ParamError
 from evoplat.families import Family, Metrics, MetricSpec, ParamSpec, resolve_params
 
@@ -32,6 +32,7 @@ class StochasticPareto(Algorithm):
     """Stochastic Pareto front selection with connection-cost probability ``p_cc``."""
 
     name: ClassVar[str] = "stochastic-pareto"
+    legacy_rng: ClassVar[bool] = True
     params: ClassVar[tuple[ParamSpec, ...]] = (
         ParamSpec("population", "int", 50, "population size", minimum=2),
         ParamSpec(
@@ -81,7 +82,7 @@ class StochasticPareto(Algorithm):
         family: Family[Any],
         family_params: Mapping[str, Any],
         params: Mapping[str, Any],
-        stream: DefaultStream,
+        stream: Stream,
     ):
         self._family = family
         self._fparams = family_params
@@ -91,8 +92,11 @@ class StochasticPareto(Algorithm):
         specs = [family.metric(name) for name in params["objectives"]]
         self._objectives = specs
         self._rng = stream
+        # evs-legacy numbers genomes as the original server did (its ids break ties).
+        self._legacy_ids = isinstance(stream, LegacyStream)
         self._generation = 0
         self._next_id = 0
+        self._next_local = 0
         self._front: list[Individual] = []
         self._pending: list[Individual] = []
         self._selection: dict[int, tuple[float, float]] = {}  # genome id -> (f0, f1)
@@ -121,6 +125,7 @@ class StochasticPareto(Algorithm):
         algo = cls(family, family_params, params, restore_stream(state["rng"]))
         algo._generation = state["generation"]
         algo._next_id = state["next_genome_id"]
+        algo._next_local = state["next_local_id"]
         by_id = {m.genome_id: m for m in members}
         algo._front = [by_id[i] for i in state["front"]]
         return algo
@@ -137,6 +142,7 @@ class StochasticPareto(Algorithm):
         return {
             "generation": self._generation,
             "next_genome_id": self._next_id,
+            "next_local_id": self._next_local,
             "front": [m.genome_id for m in self._front],
             "rng": self._rng.state(),
         }
@@ -150,16 +156,16 @@ class StochasticPareto(Algorithm):
         if g == 0:
             for _ in range(self._size):
                 genome, operator = family.initial(rng, fparams)
-                gid = self._take_id()
-                made.append(Individual(gid, gid, None, gid, 0, operator, genome))
+                gid, local = self._take_ids(operator)
+                made.append(Individual(gid, local, None, gid, 0, operator, genome))
         else:
             front = self._front
             while len(made) + len(front) < self._size:
                 parent = front[rng.below(len(front))]
                 genome, operator = family.mutate(parent.genome, rng, fparams)
-                gid = self._take_id()
+                gid, local = self._take_ids(operator)
                 made.append(
-                    Individual(gid, gid, parent.genome_id, parent.lineage_id, g, operator, genome)
+                    Individual(gid, local, parent.genome_id, parent.lineage_id, g, operator, genome)
                 )
         self._pending = made
         return list(made)
@@ -196,10 +202,17 @@ class StochasticPareto(Algorithm):
 
     # -- helpers -----------------------------------------------------------------------------
 
-    def _take_id(self) -> int:
+    def _take_ids(self, operator: str) -> tuple[int, int]:
+        """(genome id, local id) for a genome made by ``operator``."""
         gid = self._next_id
         self._next_id += 1
-        return gid
+        if not self._legacy_ids:
+            self._next_local = self._next_id
+            return gid, gid
+        used, own = self._family.legacy_ids(operator)
+        local = self._next_local + own
+        self._next_local += used
+        return gid, local
 
     def _objective_values(self, population: Sequence[Individual]) -> tuple[np.ndarray, np.ndarray]:
         """Minimised selection values (f0, f1), computed once per genome."""
@@ -245,7 +258,8 @@ class StochasticPareto(Algorithm):
                 u[off] = self._rng.uniforms(n * (n - 1))
             dominated = np.where(u > self._p_cc, one, two)
         np.fill_diagonal(dominated, False)
-        return ~dominated.any(axis=1)
+        mask: np.ndarray = ~dominated.any(axis=1)
+        return mask
 
 
 def _evaluated(individual: Individual, metrics: Metrics) -> Individual:

@@ -71,15 +71,80 @@ class DefaultStream:
         return {"kind": "pcg64", "pcg64": self._gen.bit_generator.state}
 
 
-def make_stream(mode: str, seed: int) -> DefaultStream:
+class LegacyStream:
+    """The original evolution server's generator: numpy's legacy ``RandomState`` (MT19937).
+
+    The primitives are those of arrowbot-replay.md section 1: ``random()`` is U (two 32-bit
+    words), ``below(n)`` is R(n) (masked rejection sampling; R(1) consumes nothing), and
+    ``uniforms(k)`` is k draws of U. ``RandomState`` computes exactly these; nothing is
+    buffered, so the state is complete at any moment.
+    """
+
+    def __init__(self, state: np.random.RandomState):
+        self._rs = state
+
+    @classmethod
+    def seeded(cls, seed: int) -> LegacyStream:
+        if not 0 <= seed < 2**32:
+            raise ParamError("experiment.seeds", "seeds below 2**32 in evs-legacy mode", seed)
+        return cls(np.random.RandomState(seed))
+
+    @classmethod
+    def from_state(cls, state: dict[str, Any]) -> LegacyStream:
+        rs = np.random.RandomState()
+        rs.set_state(
+            (
+                "MT19937",
+                np.array(state["key"], dtype=np.uint32),
+                int(state["pos"]),
+                int(state["has_gauss"]),
+                float(state["gauss"]),
+            )
+        )
+        return cls(rs)
+
+    def random(self) -> float:
+        return float(self._rs.random_sample())
+
+    def below(self, n: int) -> int:
+        if n < 1:
+            raise ValueError(f"below({n}): n must be at least 1")
+        return int(self._rs.randint(0, n))
+
+    def uniforms(self, count: int) -> np.ndarray:
+        return np.asarray(self._rs.random_sample(count), dtype=np.float64)
+
+    def boundary(self) -> None:
+        """Nothing to do: the legacy stream buffers nothing."""
+
+    def state(self) -> dict[str, Any]:
+        _name, key, pos, has_gauss, gauss = self._rs.get_state(legacy=True)
+        return {
+            "kind": "mt19937",
+            "key": [int(v) for v in key],
+            "pos": int(pos),
+            "has_gauss": int(has_gauss),
+            "gauss": float(gauss),
+        }
+
+
+Stream = DefaultStream | LegacyStream
+"""Either kind of run stream."""
+
+
+def make_stream(mode: str, seed: int) -> Stream:
     """A fresh stream for RNG ``mode`` seeded with the run seed."""
     if mode == "default":
         return DefaultStream.seeded(seed)
+    if mode == "evs-legacy":
+        return LegacyStream.seeded(seed)
     raise ParamError("experiment.rng", "one of " + ", ".join(f'"{m}"' for m in RNG_MODES), mode)
 
 
-def restore_stream(state: dict[str, Any]) -> DefaultStream:
-    """The stream whose :meth:`DefaultStream.state` was ``state``."""
+def restore_stream(state: dict[str, Any]) -> Stream:
+    """The stream whose ``state()`` was ``state``."""
     if state.get("kind") == "pcg64":
         return DefaultStream.from_state(state)
+    if state.get("kind") == "mt19937":
+        return LegacyStream.from_state(state)
     raise ValueError(f"unknown random stream state kind {state.get('kind')!r}")

@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
-from typing import Any
+from typing import Any, cast
 
 import pandas as pd
 
@@ -117,7 +117,7 @@ def _generations_frame(reader: StoreReader, run_ids: Sequence[int]) -> pd.DataFr
     rows = []
     for row in reader.rows("generations", run_ids):
         item = dict(zip(cols, row, strict=True))
-        summary = loads(item.pop("summary")) or {}
+        summary = loads(cast(str, item.pop("summary"))) or {}
         item.update(summary)
         rows.append(item)
     frame = pd.DataFrame(rows)
@@ -154,8 +154,8 @@ def _genomes_frame(
         )
         for row in reader.rows("genomes", [run.id]):
             item = dict(zip(cols, row, strict=True))
-            data = item.pop("data")
-            item.update(loads(item.pop("metrics")))
+            data = cast(bytes, item.pop("data"))
+            item.update(loads(cast(str, item.pop("metrics"))))
             if family is not None and fparams is not None:
                 genome = family.decode(bytes(data), fparams)
                 item["genome"] = json.dumps(family.to_json(genome, fparams), separators=(",", ":"))

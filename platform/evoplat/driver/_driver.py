@@ -188,7 +188,6 @@ class Driver:
         )
         heartbeat.start()
         claimed_total = 0
-        scope = {"experiment_id": experiment_id, "statuses": statuses, "expired": expired}
         try:
             last_empty_claim = -math.inf
             while not self._stop.is_set():
@@ -197,7 +196,9 @@ class Driver:
                     room = min(room, max_runs - claimed_total)
                 # With nothing to claim, look again only now and then: a claim is a write.
                 if room > 0 and time.monotonic() - last_empty_claim > _RECLAIM_SECONDS:
-                    got = self._claim(room, **scope)
+                    got = self._claim(
+                        room, experiment_id=experiment_id, statuses=statuses, expired=expired
+                    )
                     claimed_total += got
                     if got == 0:
                         last_empty_claim = time.monotonic()
@@ -452,11 +453,11 @@ class Driver:
         if following and not self._stop.is_set():
             self._submit_segment(following, state.generations_per_task, attempt=1)
         for r in mine:
-            active = self._active.get(r.run_id)
-            if active is None:
+            held = self._active.get(r.run_id)
+            if held is None:
                 continue
             for record in r.records:
-                if not self._record(active, record, summary):
+                if not self._record(held, record, summary):
                     break
             else:
                 if r.snapshot.finished:

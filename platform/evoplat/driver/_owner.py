@@ -54,7 +54,7 @@ def holder_is_dead(owner_text: str) -> bool:
         proc = psutil.Process(owner.pid)
         if proc.status() == psutil.STATUS_ZOMBIE:
             return True
-        return abs(proc.create_time() - owner.started) > 1.0
+        return bool(abs(proc.create_time() - owner.started) > 1.0)
     except psutil.NoSuchProcess:
         return True
     except psutil.Error:

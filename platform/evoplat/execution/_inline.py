@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from evoplat.execution import _work
 from evoplat.execution._contract import Executor, TaskFailed, Ticket
 
-FUNCTIONS = {
+FUNCTIONS: dict[str, Callable[..., Any]] = {
     "evaluate": _work.evaluate_genomes,
     "advance": _work.advance_runs,
     "probe": _work.probe_cost,

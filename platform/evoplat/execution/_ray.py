@@ -52,7 +52,7 @@ def _probe(family_ref: str, params: dict[str, Any], batch: int) -> float:
     return _work.probe_cost(family_ref, params, batch)
 
 
-_REMOTE = {"evaluate": _evaluate, "advance": _advance, "probe": _probe}
+_REMOTE: dict[str, Any] = {"evaluate": _evaluate, "advance": _advance, "probe": _probe}
 
 
 class RayExecutor(Executor):

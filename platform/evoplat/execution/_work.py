@@ -12,14 +12,14 @@ from __future__ import annotations
 import os
 import socket
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 from evoplat.algorithms import DefaultStream
 from evoplat.execution._cache import PROCESS_CACHE
 from evoplat.execution._program import RunProgram, Snapshot
-from evoplat.families import Metrics, evaluate, load_family
+from evoplat.families import Family, Metrics, evaluate, load_family
 from evoplat.records import GenerationRecord
 
 
@@ -63,9 +63,7 @@ def evaluate_genomes(
     if cache and family.cacheable:
         before = PROCESS_CACHE.misses
         key = (family_ref, family.evaluation_key(params))
-        metrics = PROCESS_CACHE.evaluate(
-            key, data, genomes, lambda gs: evaluate(family, gs, params)
-        )
+        metrics = PROCESS_CACHE.evaluate(key, data, genomes, _evaluator(family, params))
         evaluated = PROCESS_CACHE.misses - before
     else:
         metrics, evaluated = evaluate(family, genomes, params), len(genomes)
@@ -101,10 +99,7 @@ def advance_runs(
                 data = [blob for p in group for blob in p.asked_data()]
                 before = PROCESS_CACHE.misses
                 metrics = PROCESS_CACHE.evaluate(
-                    head.evaluation_key,
-                    data,
-                    flat,
-                    lambda gs, h=head: evaluate(h.family, gs, h.family_params),
+                    head.evaluation_key, data, flat, _evaluator(head.family, head.family_params)
                 )
                 evaluated += PROCESS_CACHE.misses - before
             else:
@@ -117,6 +112,15 @@ def advance_runs(
                 records[p.run_id].append(p.tell(chunk))
     seconds = time.perf_counter() - start
     return [SegmentResult(p.run_id, records[p.run_id], p.snapshot(), seconds) for p in programs]
+
+
+def _evaluator(
+    family: Family[Any], params: dict[str, Any]
+) -> Callable[[Sequence[Any]], list[Metrics]]:
+    def run(genomes: Sequence[Any]) -> list[Metrics]:
+        return evaluate(family, genomes, params)
+
+    return run
 
 
 def probe_cost(family_ref: str, params: dict[str, Any], batch: int) -> float:

@@ -107,6 +107,10 @@ class Family(ABC, Generic[G]):
     objectives: ClassVar[tuple[str, ...]]
     """Default objectives for algorithms, most important first (names from ``metrics``)."""
 
+    legacy_rng: ClassVar[bool] = False
+    """Whether ``initial`` and ``mutate`` make the original evolution server's draws, so that
+    ``[experiment] rng = "evs-legacy"`` replays original runs (see ``legacy_ids``)."""
+
     cacheable: ClassVar[bool] = True
     """Whether a genome's metrics may be remembered and reused (evaluation is deterministic and
     depends only on the genome and the evaluation parameters)."""
@@ -180,6 +184,11 @@ class Family(ABC, Generic[G]):
     def summarize(self, front: Sequence[G], params: Params) -> dict[str, float]:
         """Family-specific numbers about a generation's front (e.g. Arrowbot's μ)."""
         return {}
+
+    def legacy_ids(self, operator: str) -> tuple[int, int]:
+        """How the original server numbered a genome made by ``operator``: ``(ids it used,
+        index of the genome's own id among them)``. Used in ``evs-legacy`` mode only."""
+        return (1, 0)
 
 
 def evaluate(family: Family[Any], genomes: Sequence[Any], params: Params) -> list[Metrics]:

@@ -35,6 +35,7 @@ class ParamSpec:
         minimum: the smallest allowed value (numbers, and every element of a list).
         maximum: the largest allowed value.
         nullable: whether the parameter may be left unset.
+        words: strings accepted besides values of ``kind`` (e.g. ``"identity"`` for a list).
     """
 
     name: str
@@ -45,9 +46,16 @@ class ParamSpec:
     minimum: float | None = None
     maximum: float | None = None
     nullable: bool = False
+    words: tuple[str, ...] = ()
 
     def expected(self) -> str:
         """What this parameter accepts, in words (used in error messages)."""
+        if self.words:
+            listed = " or ".join(f'"{w}"' for w in self.words)
+            return f"{self._expected()} or {listed}"
+        return self._expected()
+
+    def _expected(self) -> str:
         if self.choices is not None:
             listed = ", ".join(f'"{c}"' for c in self.choices)
             return (
@@ -72,6 +80,10 @@ class ParamSpec:
         if value is None:
             if self.nullable:
                 return None
+            raise ParamError(self.name, self.expected(), value)
+        if self.words and isinstance(value, str):
+            if value in self.words:
+                return value
             raise ParamError(self.name, self.expected(), value)
         if self.kind == "bool":
             if not isinstance(value, bool):

@@ -187,6 +187,20 @@ def validate_document(document: Mapping[str, Any], source: str) -> JobSpec:
     family = _family(family_table, source)
     algorithm_table = dict(document["algorithm"])
     algorithm = _algorithm(algorithm_table, source)
+    if experiment["rng"] == "evs-legacy":
+        if not family.legacy_rng:
+            raise JobFileError(
+                source,
+                f'family "{family.name}" cannot replay the original server (rng = "evs-legacy")',
+                key="experiment.rng",
+            )
+        if not algorithm.legacy_rng:
+            raise JobFileError(
+                source,
+                f'algorithm "{algorithm.name}" cannot replay the original server '
+                '(rng = "evs-legacy")',
+                key="experiment.rng",
+            )
     execution = _resolve_table(EXECUTION_PARAMS, document.get("execution", {}), source, "execution")
 
     sweep = _sweep(document.get("sweep", {}), source)

@@ -10,8 +10,6 @@ seconds (float) from the writer's clock.
 
 from __future__ import annotations
 
-from typing import Any, ClassVar
-
 from sqlalchemy import (
     BigInteger,
     CheckConstraint,
@@ -83,7 +81,7 @@ class Run(Base):
 
 class Genome(Base):
     __tablename__ = "genomes"
-    __table_args__: ClassVar[dict[str, Any]] = {"sqlite_with_rowid": False}
+    __table_args__ = {"sqlite_with_rowid": False}  # noqa: RUF012 - SQLAlchemy reads it
 
     run_id: Mapped[int] = mapped_column(ForeignKey("runs.id"), primary_key=True)
     genome_id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=False)
@@ -102,7 +100,7 @@ class Generation(Base):
     migration) expand them into one row per member for SQL queries."""
 
     __tablename__ = "generations"
-    __table_args__: ClassVar[dict[str, Any]] = {"sqlite_with_rowid": False}
+    __table_args__ = {"sqlite_with_rowid": False}  # noqa: RUF012 - SQLAlchemy reads it
 
     run_id: Mapped[int] = mapped_column(ForeignKey("runs.id"), primary_key=True)
     generation: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=False)

@@ -15,11 +15,13 @@ import threading
 import time
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager, suppress
-from typing import Any
+from typing import Any, cast
 
 from sqlalchemy import (
+    ColumnElement,
     Connection,
     Engine,
+    Table,
     and_,
     bindparam,
     create_engine,
@@ -66,12 +68,12 @@ from evoplat.store._url import mask_url, resolve_url
 
 log = logging.getLogger(__name__)
 
-_experiments = Experiment.__table__
-_runs = Run.__table__
-_genomes = Genome.__table__
-_generations = Generation.__table__
-_checkpoints = CheckpointRow.__table__
-_failures = EvaluationFailure.__table__
+_experiments = cast(Table, Experiment.__table__)
+_runs = cast(Table, Run.__table__)
+_genomes = cast(Table, Genome.__table__)
+_generations = cast(Table, Generation.__table__)
+_checkpoints = cast(Table, CheckpointRow.__table__)
+_failures = cast(Table, EvaluationFailure.__table__)
 
 _ROW_BATCH = 5000
 _PG_ROWS_PER_INSERT = 1000
@@ -377,7 +379,7 @@ class SqlStore(Store):
         if limit <= 0:
             return []
         now = time.time()
-        conds = [_runs.c.status.in_(list(statuses))] if statuses else []
+        conds: list[ColumnElement[bool]] = [_runs.c.status.in_(list(statuses))] if statuses else []
         if expired:
             conds.append(and_(_runs.c.status == "running", _runs.c.lease_expires_at < now))
         if takeover:

@@ -55,16 +55,18 @@ class ArrowbotFamily(Family[ArrowbotGenome]):
             "fixed_morphology",
             "int_list",
             None,
-            "if set, every genome has this morphology and it never mutates",
+            "if set, every genome has this morphology and it never mutates: a list of N "
+            'segment numbers, "identity" (J = I, sensor i on segment i) or "base" (J = 0)',
             minimum=0,
             nullable=True,
+            words=("identity", "base"),
         ),
         ParamSpec(
             "p_insert",
             "float",
             None,
             "controller mutation: probability of inserting a connection "
-            "(default (1 - p_modify) / 2)",
+            "(default 1 - p_modify - p_delete)",
             minimum=0.0,
             maximum=1.0,
             nullable=True,
@@ -74,10 +76,17 @@ class ArrowbotFamily(Family[ArrowbotGenome]):
             "float",
             None,
             "controller mutation: probability of deleting a connection "
-            "(default (1 - p_modify) / 2)",
+            "(default (1 - p_modify) / (insert_delete_ratio + 1))",
             minimum=0.0,
             maximum=1.0,
             nullable=True,
+        ),
+        ParamSpec(
+            "insert_delete_ratio",
+            "float",
+            1.0,
+            "p_insert / p_delete when they are not given (the original's mutInsDelRatio)",
+            minimum=0.0,
         ),
         ParamSpec(
             "p_modify",
@@ -121,6 +130,7 @@ class ArrowbotFamily(Family[ArrowbotGenome]):
         MetricSpec("connections", "min", "connection cost: nonzero controller entries"),
     )
     objectives: ClassVar[tuple[str, ...]] = ("error", "connections")
+    legacy_rng: ClassVar[bool] = True
     evaluation_params: ClassVar[tuple[str, ...] | None] = (
         "segments",
         "error_form",
@@ -132,13 +142,20 @@ class ArrowbotFamily(Family[ArrowbotGenome]):
     def resolve(self, raw: Mapping[str, Any]) -> dict[str, Any]:
         params = super().resolve(raw)
         fixed = params["fixed_morphology"]
+        n = params["segments"]
+        if fixed == "identity":
+            fixed = params["fixed_morphology"] = list(range(1, n + 1))
+        elif fixed == "base":
+            fixed = params["fixed_morphology"] = [0] * n
         if params["p_morphology"] is None:
             params["p_morphology"] = 0.0 if fixed is not None else 0.2
         modify = params["p_modify"]
-        for key in ("p_insert", "p_delete"):
-            if params[key] is None:
-                # The original's expression, (1 - 0.8) / 2 = 0.09999999999999998 (replay §3).
-                params[key] = (1.0 - modify) / 2
+        # The original's expressions, evaluated the same way: with modify = 0.8 and ratio 1
+        # both are 0.09999999999999998 and the delete threshold 0.19999999999999996 (replay §3).
+        if params["p_delete"] is None:
+            params["p_delete"] = (1.0 - modify) / (params["insert_delete_ratio"] + 1)
+        if params["p_insert"] is None:
+            params["p_insert"] = 1.0 - modify - params["p_delete"]
         total = params["p_insert"] + params["p_delete"] + modify
         if abs(total - 1.0) > _PROBABILITY_TOLERANCE:
             raise ParamError(
@@ -153,7 +170,7 @@ class ArrowbotFamily(Family[ArrowbotGenome]):
         n = params["segments"]
         fixed = params["fixed_morphology"]
         if fixed is not None:
-            if len(fixed) != n or any(not 0 <= m <= n for m in fixed):
+            if isinstance(fixed, list) and (len(fixed) != n or any(not 0 <= m <= n for m in fixed)):
                 raise ParamError(
                     "fixed_morphology", f"a list of {n} integers in 0..{n} (N = segments)", fixed
                 )
@@ -193,6 +210,15 @@ class ArrowbotFamily(Family[ArrowbotGenome]):
 
     def summarize(self, front: Sequence[ArrowbotGenome], params: Params) -> dict[str, float]:
         return _evaluate.summarize(front, params)
+
+    def legacy_ids(self, operator: str) -> tuple[int, int]:
+        # arrowbot-replay.md section 2: a random genome takes 3 ids (its own first, then one
+        # per part), a sparse one 5 (its own first), a child 2 (the part's, then its own).
+        if operator == "init-dense":
+            return (3, 0)
+        if operator == "init-sparse":
+            return (5, 0)
+        return (2, 1)
 
 
 family = ArrowbotFamily()

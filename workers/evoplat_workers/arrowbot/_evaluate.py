@@ -76,7 +76,8 @@ def evaluate_batch(genomes: Sequence[ArrowbotGenome], params: Params) -> dict[st
 
 def steps_for(params: Params) -> int:
     """The number of RK4 steps: the time span divided by the step, rounded."""
-    return max(1, round(params["time_span"] / params["dt"]))
+    steps: int = round(params["time_span"] / params["dt"])
+    return max(1, steps)
 
 
 def system_matrices(
