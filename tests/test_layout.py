@@ -10,6 +10,7 @@ import tomllib
 from pathlib import Path
 
 import yaml
+
 from conftest import ROOT
 
 

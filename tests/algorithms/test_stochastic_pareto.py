@@ -7,11 +7,12 @@ from collections.abc import Sequence
 
 import numpy as np
 import pytest
-from stubs import family as counting
 
 from evoplat.algorithms import StochasticPareto
 from evoplat.errors import ParamError
 from evoplat.families import evaluate, load_family
+
+from stubs import family as counting
 
 ARROWBOT = load_family("arrowbot")
 

@@ -9,11 +9,12 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
-from conftest import ROOT, SMALL_JOB, write_job
 from typer.testing import CliRunner
 
 from evoplat.cli import app
 from evoplat.store import open_store
+
+from conftest import ROOT, SMALL_JOB, write_job
 
 runner = CliRunner()
 

@@ -12,13 +12,14 @@ from pathlib import Path
 
 import psutil
 import pytest
-from conftest import write_job
-from dbdump import assert_same_results
 
 from evoplat.driver import Driver, submit
 from evoplat.execution import InlineExecutor
 from evoplat.jobs import load_job
 from evoplat.store import open_store
+
+from conftest import write_job
+from dbdump import assert_same_results
 
 pytestmark = [pytest.mark.slow, pytest.mark.crash]
 
@@ -46,6 +47,10 @@ task_seconds = 0.2
 
 TOTAL = 4 * 1501
 
+# The same in evs-legacy mode: the original server's MT19937 stream and ids.
+LEGACY_JOB = JOB.replace("seed = 5\nreplicates = 2", 'rng = "evs-legacy"\nseeds = [46900213, 5]')
+assert LEGACY_JOB != JOB
+
 
 def recorded(db: Path) -> int:
     if not db.exists():
@@ -72,22 +77,30 @@ def kill_tree(proc: subprocess.Popen[bytes]) -> None:
             child.kill()
 
 
-@pytest.fixture(scope="module")
-def reference(tmp_path_factory: pytest.TempPathFactory) -> str:
-    folder = tmp_path_factory.mktemp("reference")
+def uninterrupted(folder: Path, text: str) -> str:
     url = f"sqlite:///{folder / 'reference.db'}"
     store = open_store(url)
-    exp, _ = submit(store, load_job(write_job(folder, JOB)))
+    exp, _ = submit(store, load_job(write_job(folder, text)))
     Driver(store, InlineExecutor()).work(experiment_id=exp.id)
     store.close()
     return url
 
 
-@pytest.mark.parametrize("fraction", [0.1, 0.5, 0.9])
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory: pytest.TempPathFactory) -> dict[str, str]:
+    return {
+        "default": uninterrupted(tmp_path_factory.mktemp("reference"), JOB),
+        "evs-legacy": uninterrupted(tmp_path_factory.mktemp("legacy"), LEGACY_JOB),
+    }
+
+
+@pytest.mark.parametrize(
+    "fraction, rng", [(0.1, "default"), (0.5, "default"), (0.9, "default"), (0.4, "evs-legacy")]
+)
 def test_sigkill_then_resume_equals_the_uninterrupted_run(
-    reference: str, tmp_path: Path, evoplat_bin: str, fraction: float
+    reference: dict[str, str], tmp_path: Path, evoplat_bin: str, fraction: float, rng: str
 ) -> None:
-    job = write_job(tmp_path, JOB)
+    job = write_job(tmp_path, JOB if rng == "default" else LEGACY_JOB)
     db = tmp_path / "crash.db"
     proc = subprocess.Popen(
         [evoplat_bin, "run", str(job), "--db", str(db), "--quiet", "--workers", "2"],
@@ -122,4 +135,4 @@ def test_sigkill_then_resume_equals_the_uninterrupted_run(
     # The dead driver is recognised at once: no waiting for its 60 s lease to expire.
     assert time.monotonic() - start < 55
     assert recorded(db) == TOTAL
-    assert_same_results(reference, f"sqlite:///{db}")
+    assert_same_results(reference[rng], f"sqlite:///{db}")

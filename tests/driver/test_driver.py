@@ -9,14 +9,15 @@ from typing import Any
 
 import psutil
 import pytest
-from conftest import write_job
-from dbdump import assert_same_results, dump
 
 from evoplat.driver import Driver, Owner, holder_is_dead, submit
 from evoplat.execution import InlineExecutor
 from evoplat.jobs import load_job
 from evoplat.records import GenerationRecord, RunRecord
 from evoplat.store import SqlStore, open_store
+
+from conftest import write_job
+from dbdump import assert_same_results, dump
 
 
 class Hook:

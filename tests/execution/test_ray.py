@@ -5,14 +5,15 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from conftest import write_job
-from dbdump import assert_same_results
 
 from evoplat.driver import Driver, submit
 from evoplat.errors import ClusterUnavailableError
 from evoplat.execution import InlineExecutor, ray_executor
 from evoplat.jobs import load_job
 from evoplat.store import open_store
+
+from conftest import write_job
+from dbdump import assert_same_results
 
 pytestmark = [pytest.mark.slow, pytest.mark.ray]
 

@@ -6,12 +6,13 @@ import contextlib
 from pathlib import Path
 
 import pytest
-from conftest import ROOT, SMALL_JOB, write_job
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from evoplat.errors import JobFileError
 from evoplat.jobs import derive_seed, expand, grid_points, load_job, parse_job
+
+from conftest import ROOT, SMALL_JOB, write_job
 
 ISSUE_EXAMPLE = """
 [experiment]

@@ -7,7 +7,7 @@ from typing import Annotated
 import typer
 
 from evoplat import __version__
-from evoplat.cli import _db, _evaluate, _export, _run, _status
+from evoplat.cli import _db, _evaluate, _export, _reproduce, _run, _status
 from evoplat.cli._common import configure_logging, out
 
 app = typer.Typer(
@@ -51,4 +51,5 @@ app.command("status")(_status.status)
 app.command("show")(_status.show)
 app.command("export")(_export.export)
 app.command("evaluate")(_evaluate.evaluate)
+app.command("reproduce")(_reproduce.reproduce)
 app.add_typer(_db.app, name="db")

@@ -25,6 +25,7 @@ os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
 os.environ.setdefault("RAY_DEDUP_LOGS", "0")
 
 import ray
+from ray._private import ray_constants
 from ray.exceptions import (
     GetTimeoutError,
     RayError,
@@ -74,7 +75,12 @@ class RayExecutor(Executor):
                 if address:
                     ray.init(address=address, logging_level=logging.WARNING, log_to_driver=False)
                 else:
+                    # A local Ray talks on loopback only (by default Ray binds its servers to
+                    # the machine's network address), and "local" always starts a new one: a
+                    # cluster file left behind by a killed driver is not a running cluster.
+                    _loopback_only(True)
                     ray.init(
+                        address="local",
                         num_cpus=num_cpus or os.cpu_count() or 1,
                         include_dashboard=False,
                         logging_level=logging.WARNING,
@@ -141,6 +147,16 @@ class RayExecutor(Executor):
         if self._owns and ray.is_initialized():
             ray.shutdown()
             self._owns = False
+            _loopback_only(False)
+
+
+_CLUSTER_DEFAULT = ray_constants.ENABLE_RAY_CLUSTER
+
+
+def _loopback_only(on: bool) -> None:
+    """Make Ray pick 127.0.0.1 as this node's address (Ray's own switch for single-machine
+    use, read whenever Ray looks up the node address)."""
+    ray_constants.ENABLE_RAY_CLUSTER = _CLUSTER_DEFAULT and not on
 
 
 def _check_reachable(address: str) -> None:

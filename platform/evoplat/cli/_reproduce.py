@@ -1,0 +1,103 @@
+"""``reproduce``: replay an original evolution-server run, compare it generation by generation."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from evoplat.cli._common import (
+    DbOption,
+    JsonOption,
+    QuietOption,
+    cli_errors,
+    open_db,
+    out,
+    print_json,
+    stop_on_signals,
+)
+from evoplat.cli._progress import DriverProgress
+from evoplat.driver import Driver, submit
+from evoplat.execution import InlineExecutor
+from evoplat.jobs import apply_overrides
+from evoplat.jobs._spec import validate_document
+from evoplat.reproduce import compare_run, job_document, read_best_log, read_ini
+
+
+@cli_errors
+def reproduce(
+    log_file: Annotated[
+        Path, typer.Argument(metavar="BESTINDIVIDUAL.log", help="The original best-individual log.")
+    ],
+    ini_file: Annotated[
+        Path, typer.Argument(metavar="EVS.INI", help="The original server's configuration.")
+    ],
+    db: DbOption = None,
+    seed: Annotated[
+        int | None,
+        typer.Option(
+            "--seed",
+            help="The run seed (default: from the log or the file name).",
+            show_default=False,
+        ),
+    ] = None,
+    set_: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--set",
+            help="Override a key of the replay job, e.g. family.dt=0.05.",
+            show_default=False,
+        ),
+    ] = None,
+    json_: JsonOption = False,
+    quiet: QuietOption = False,
+) -> None:
+    """Run an original server's experiment again in evs-legacy mode and compare the best
+    individual (score, id, genome) of every logged generation; exit 1 at the first difference.
+
+    The replay is recorded in the database like any run (experiment "reproduce-SEED").
+    """
+    log = read_best_log(log_file)
+    ini = read_ini(ini_file)
+    document = job_document(ini, log, str(ini_file), seed)
+    source = f"{ini_file} (replay job)"
+    spec = validate_document(apply_overrides(document, set_ or [], source), source)
+    store = open_db(db)
+    try:
+        experiment, _ = submit(store, spec)
+        progress = DriverProgress(enabled=not quiet and not json_)
+        driver = Driver(store, InlineExecutor(), progress=progress)
+        with stop_on_signals(driver.stop), progress:
+            driver.work(experiment_id=experiment.id, statuses=("queued", "interrupted"))
+        (run,) = store.runs(experiment.id)
+        difference = compare_run(store, run.id, log)
+    finally:
+        store.close()
+    generations = len(log.lines)
+    if json_:
+        print_json(
+            {
+                "experiment": experiment.name,
+                "run_id": run.id,
+                "generations_compared": generations,
+                "match": difference is None,
+                "first_difference": None
+                if difference is None
+                else {
+                    "generation": difference.generation,
+                    "original": difference.original.__dict__,
+                    "replay": None if difference.replay is None else difference.replay.__dict__,
+                },
+            }
+        )
+    elif difference is None:
+        out.print(
+            f"reproduced: all {generations} logged generations match (best individual's score, "
+            f'id and genome); the replay is run {run.id} of experiment "{experiment.name}"',
+            markup=False,
+        )
+    else:
+        out.print(difference.describe(), markup=False)
+    if difference is not None:
+        raise typer.Exit(1)

@@ -1,0 +1,24 @@
+"""Replaying runs of the original evolution server (``evoplat reproduce``).
+
+Reads the server's configuration (``evs.ini``) and its best-individual log, runs the same
+experiment in ``rng = "evs-legacy"`` mode and compares, generation by generation, the best
+individual's score (as the server printed it), id and genome.
+"""
+
+from __future__ import annotations
+
+from evoplat.reproduce._compare import Difference, compare_run
+from evoplat.reproduce._files import BestLog, LoggedGenome, afpr, read_best_log, read_ini
+from evoplat.reproduce._translate import job_document, logged_values
+
+__all__ = [
+    "BestLog",
+    "Difference",
+    "LoggedGenome",
+    "afpr",
+    "compare_run",
+    "job_document",
+    "logged_values",
+    "read_best_log",
+    "read_ini",
+]

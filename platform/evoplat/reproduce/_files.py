@@ -1,0 +1,117 @@
+"""Reading the original evolution server's files: its configuration and its logs."""
+
+from __future__ import annotations
+
+import configparser
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from evoplat.errors import InputError
+
+
+def read_ini(path: str | Path) -> dict[str, dict[str, str]]:
+    """The sections of an ``evs.ini`` (keys keep their case; ``;`` and ``#`` start comments)."""
+    parser = configparser.ConfigParser(inline_comment_prefixes=(";", "#"), interpolation=None)
+    parser.optionxform = str  # type: ignore[assignment,method-assign]
+    try:
+        with open(path, encoding="utf-8") as handle:
+            parser.read_file(handle)
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such file") from None
+    except (configparser.Error, UnicodeDecodeError) as exc:
+        first = str(exc).strip().splitlines()[0]
+        raise InputError(f"{path}: not an evolution server configuration: {first}") from None
+    return {name: dict(parser[name]) for name in parser.sections()}
+
+
+@dataclass(frozen=True)
+class LoggedGenome:
+    """One line of a best-individual log: ``generation score id values...``."""
+
+    generation: int
+    score: str
+    local_id: int
+    values: tuple[int, ...]
+
+
+@dataclass(frozen=True)
+class BestLog:
+    """A ``bestIndividual<seed>.log``: its header parameters and one line per generation."""
+
+    path: str
+    evolver_params: dict[str, str] = field(default_factory=dict)
+    individual_params: dict[str, str] = field(default_factory=dict)
+    lines: tuple[LoggedGenome, ...] = ()
+
+    @property
+    def seed(self) -> int | None:
+        """The run seed, from the header or else from the file name."""
+        if "randomSeed" in self.evolver_params:
+            return int(float(self.evolver_params["randomSeed"]))
+        found = re.search(r"(\d+)\.log$", self.path)
+        return int(found.group(1)) if found else None
+
+
+_PAIR = re.compile(r"'([^']+)': ")
+
+
+def _header_dict(text: str) -> dict[str, str]:
+    """``{'a': 1,'b': random}`` as the original wrote it (values unquoted) -> strings."""
+    body = text.strip()
+    if body.startswith("{") and body.endswith("}"):
+        body = body[1:-1]
+    keys = list(_PAIR.finditer(body))
+    out: dict[str, str] = {}
+    for i, match in enumerate(keys):
+        end = keys[i + 1].start() if i + 1 < len(keys) else len(body)
+        out[match.group(1)] = body[match.end() : end].rstrip(",").strip()
+    return out
+
+
+def read_best_log(path: str | Path) -> BestLog:
+    """Parse a best-individual log.
+
+    Raises:
+        InputError: naming the file and line that cannot be read.
+    """
+    evolver: dict[str, str] = {}
+    individual: dict[str, str] = {}
+    lines: list[LoggedGenome] = []
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"{path}: cannot read: {exc}") from None
+    for number, raw in enumerate(text.splitlines(), start=1):
+        line = raw.strip()
+        if not line:
+            continue
+        if line.startswith("#"):
+            if line.startswith("# Evolver parameters:"):
+                evolver = _header_dict(line.split(":", 1)[1])
+            elif line.startswith("# Individual parameters:"):
+                individual = _header_dict(line.split(":", 1)[1])
+            continue
+        parts = line.split()
+        try:
+            generation, score, local_id = int(parts[0]), parts[1], int(parts[2])
+            float(score)
+            values = tuple(int(v) for v in parts[3:])
+        except (IndexError, ValueError):
+            raise InputError(
+                f"{path}: line {number}: expected 'generation score id values...', "
+                f"got {line[:60]!r}"
+            ) from None
+        lines.append(LoggedGenome(generation, score, local_id, values))
+    if not lines:
+        raise InputError(f"{path}: no logged generations")
+    return BestLog(str(path), evolver, individual, tuple(lines))
+
+
+def afpr(number: float, precision: int = 10) -> str:
+    """The original's "alignable floating point representation" of a score."""
+    if number < 0:
+        return f"%0.{precision}f" % number
+    return f"%0.{precision + 1}f" % number
