@@ -19,6 +19,7 @@ import os
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 from evoplat.algorithms import StochasticPareto
 from evoplat.driver import Driver, submit
@@ -77,24 +78,21 @@ def baseline(seeds: list[int], generations: int) -> tuple[float, float, float]:
     return wall, sum(r[1] for r in results), sum(r[2] for r in results)
 
 
-def platform(job: str, db: Path) -> tuple[float, float, object, int]:
+def platform(job: str, db: Path, overrides: list[str]) -> tuple[float, float, Any, int, int]:
     start = time.perf_counter()
     store = open_store(str(db))
-    exp, _ = submit(store, parse_job(job, "overhead.toml"))
+    exp, _ = submit(store, parse_job(job, "overhead.toml", overrides))
     executor = ray_executor()
     ray_ready = time.perf_counter()
     summary = Driver(store, executor).work(experiment_id=exp.id)
     executor.close()
     wall = time.perf_counter() - start
-    rows = sum(
-        n
-        for (n,) in store.execute_raw_for_tests(
-            "SELECT (SELECT count(*) FROM genomes) + (SELECT count(*) FROM population) "
-            "+ (SELECT count(*) FROM generations) + (SELECT count(*) FROM checkpoints)"
-        )
+    ((rows, members),) = store.execute_raw_for_tests(
+        "SELECT (SELECT count(*) FROM genomes) + 2 * (SELECT count(*) FROM generations), "
+        "(SELECT count(*) FROM population)"
     )
     store.close()
-    return wall, ray_ready - start, summary, rows
+    return wall, ray_ready - start, summary, int(rows), int(members)
 
 
 def main() -> None:
@@ -114,24 +112,31 @@ def main() -> None:
     print(
         f"  summed over processes: evaluation {b_eval:.2f} s, mutation + selection {b_algo:.2f} s"
     )
-    with tempfile.TemporaryDirectory() as tmp:
-        p_wall, ray_start, summary, rows = platform(job, Path(tmp) / "bench.db")
-    print(
-        f"platform (local Ray, SQLite, everything recorded): {p_wall:.2f} s "
-        f"(of which Ray start-up {ray_start:.2f} s)"
-    )
-    print(
-        f"  worker compute (evaluation + mutation + selection) {summary.task_seconds:.2f} s "
-        f"in {summary.tasks} tasks; recording {summary.record_seconds:.2f} s "
-        f"({rows:,} rows, {rows / max(summary.record_seconds, 1e-9):,.0f} rows/s); "
-        f"{summary.genomes:,} genomes"
-    )
-    other = p_wall - ray_start - summary.record_seconds
-    print(f"  driver time not spent recording (scheduling, waiting for workers): {other:.2f} s")
-    print(
-        f"ratio platform / baseline: {p_wall / b_wall:.2f}x "
-        f"(without Ray start-up: {(p_wall - ray_start) / b_wall:.2f}x); target <= 1.5x"
-    )
+    for label, overrides in (
+        ("platform (local Ray, SQLite, everything recorded)", []),
+        (
+            "platform without the evaluation memo ([execution] cache = false)",
+            ["execution.cache=false"],
+        ),
+    ):
+        with tempfile.TemporaryDirectory() as tmp:
+            p_wall, ray_start, summary, rows, members = platform(
+                job, Path(tmp) / "bench.db", overrides
+            )
+        print(f"{label}: {p_wall:.2f} s (of which Ray start-up {ray_start:.2f} s)")
+        print(
+            f"  worker compute (evaluation + mutation + selection) {summary.task_seconds:.2f} s "
+            f"in {summary.tasks} tasks, {summary.evaluations:,} of {summary.genomes:,} genomes "
+            f"simulated; recording {summary.record_seconds:.2f} s ({rows:,} rows and "
+            f"{members:,} population memberships, "
+            f"{rows / max(summary.record_seconds, 1e-9):,.0f} rows/s)"
+        )
+        other = p_wall - ray_start - summary.record_seconds
+        print(f"  driver time not spent recording (scheduling, waiting for workers): {other:.2f} s")
+        print(
+            f"  ratio platform / baseline: {p_wall / b_wall:.2f}x "
+            f"(without Ray start-up: {(p_wall - ray_start) / b_wall:.2f}x); target <= 1.5x"
+        )
 
 
 if __name__ == "__main__":

@@ -41,7 +41,8 @@ class EvaluationCache:
         for i, found in enumerate(out):
             if found is None:
                 missing.setdefault(data[i], []).append(i)
-        self.hits += len(out) - sum(len(v) for v in missing.values())
+        # A hit is a genome that is not simulated (seen before, or twice in this batch).
+        self.hits += len(out) - len(missing)
         if missing:
             firsts = [positions[0] for positions in missing.values()]
             fresh = run([genomes[i] for i in firsts])

@@ -111,7 +111,10 @@ def advance_runs(
                 offset += len(genomes)
                 records[p.run_id].append(p.tell(chunk))
     seconds = time.perf_counter() - start
-    return [SegmentResult(p.run_id, records[p.run_id], p.snapshot(), seconds) for p in programs]
+    return [
+        SegmentResult(p.run_id, records[p.run_id], p.snapshot(), seconds, made, evaluated)
+        for p in programs
+    ]
 
 
 def _evaluator(

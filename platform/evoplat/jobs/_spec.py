@@ -78,6 +78,12 @@ EXECUTION_PARAMS: tuple[ParamSpec, ...] = (
         minimum=1,
         maximum=100,
     ),
+    ParamSpec(
+        "cache",
+        "bool",
+        True,
+        "remember evaluations per worker process: a genome seen before is not simulated again",
+    ),
 )
 
 SWEEPABLE = ("family", "algorithm", "experiment.generations")
