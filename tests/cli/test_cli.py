@@ -133,7 +133,7 @@ def test_submit_then_work(db: str, small_job: Path) -> None:
     code, out, _ = cli("submit", str(small_job), "--db", db)
     assert code == 0 and "queued experiment" in out
     code, out, _ = cli("submit", str(small_job), "--db", db)
-    assert code == 0 and "already queued" in out
+    assert code == 0 and "submitted before" in out
     code, out, err = cli("status", "--db", db, "--json")
     assert code == 0
     assert {r["status"] for r in json.loads(out)} == {"queued"}
@@ -233,7 +233,7 @@ def test_evaluate_reads_json_lines(tmp_path: Path) -> None:
 def test_db_upgrade_and_check(tmp_path: Path) -> None:
     db = str(tmp_path / "fresh.db")
     code, _, err = cli("db", "check", "--db", db)
-    assert code == 1 and "run: evoplat db upgrade" in err
+    assert code == 1 and "evoplat db upgrade" in err
     code, out, _ = cli("db", "upgrade", "--db", db)
     assert code == 0 and "-> 0001" in out
     code, out, _ = cli("db", "upgrade", "--db", db)
@@ -251,13 +251,31 @@ def test_an_unreachable_database_is_one_line_without_the_password() -> None:
         assert len(err.strip().splitlines()) == 1
 
 
-def test_an_unreachable_ray_address_is_one_line(db: str, small_job: Path) -> None:
+def test_an_unreachable_ray_address_is_one_line_and_writes_nothing(
+    db: str, small_job: Path
+) -> None:
     code, _, err = cli("run", str(small_job), "--db", db, "--ray-address", "127.0.0.1:1")
     assert code == 1 and "no Ray cluster answers at 127.0.0.1:1" in err
     assert len(err.strip().splitlines()) == 1
+    assert not Path(db).exists()
+    assert cli("db", "upgrade", "--db", db)[0] == 0
+    code, _, err = cli("run", str(small_job), "--db", db, "--ray-address", "127.0.0.1:1")
+    assert code == 1
     store = open_store(db)
-    assert {r.status for r in store.runs()} == {"queued"}  # queued, nothing half-done
+    assert store.experiments() == []
     store.close()
+    code, _, err = cli("run", str(small_job), "--db", db, "--ray-address", "x:1", "--inline")
+    assert code == 2 and "exclude each other" in err
+
+
+def test_read_only_commands_do_not_create_databases(tmp_path: Path) -> None:
+    missing = tmp_path / "missing.db"
+    for args in (["status"], ["show", "1"], ["export", "x", "--out", str(tmp_path / "out")]):
+        code, _, err = cli(*args, "--db", str(missing))
+        assert code == 2 and "no database at" in err, args
+    code, _, err = cli("db", "check", "--db", str(missing))
+    assert code == 1 and "no database at" in err
+    assert not missing.exists() and not (tmp_path / "out").exists()
 
 
 def test_resume_with_nothing_to_do(finished: str) -> None:

@@ -227,3 +227,14 @@ def test_no_override_makes_the_validator_raise_anything_but_a_job_file_error(
         expand(spec)
     except JobFileError:
         pass
+
+
+def test_seeds_do_not_depend_on_how_a_number_is_written() -> None:
+    as_int = expand(parse_job(ISSUE_EXAMPLE.replace("[0.0, 0.2]", "[0, 0.2]"), "q.toml"))
+    as_float = expand(parse_job(ISSUE_EXAMPLE, "q.toml"))
+    assert [r.seed for r in as_int] == [r.seed for r in as_float]
+
+
+def test_explicit_seeds_decide_the_number_of_runs() -> None:
+    spec = parse_job(ISSUE_EXAMPLE, "q.toml", ["experiment.seeds=[5, 6, 7]"])
+    assert [r.seed for r in expand(spec)] == [5, 6, 7] * 2

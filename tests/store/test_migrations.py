@@ -10,7 +10,7 @@ import sqlalchemy as sa
 from alembic.autogenerate import compare_metadata
 from alembic.runtime.migration import MigrationContext
 
-from evoplat.errors import SchemaMismatchError
+from evoplat.errors import NotFoundError, SchemaMismatchError
 from evoplat.store import SqlStore, open_store
 from evoplat.store._models import Base
 from evoplat.store._schema import head_revision
@@ -35,9 +35,11 @@ def test_views_exist(db_url: str) -> None:
     store.close()
 
 
-def test_an_empty_database_is_created_only_when_asked(sqlite_url: str) -> None:
-    with pytest.raises(SchemaMismatchError, match="run: evoplat db upgrade"):
+def test_an_empty_database_is_created_only_when_asked(sqlite_url: str, postgres_url: str) -> None:
+    with pytest.raises(NotFoundError, match="no database at"):
         open_store(sqlite_url, initialize=False)
+    with pytest.raises(SchemaMismatchError, match="run: evoplat db upgrade"):
+        open_store(postgres_url, initialize=False)
     store = open_store(sqlite_url)
     assert store.schema() == (head_revision(), head_revision(), False)
     store.close()
@@ -51,6 +53,8 @@ def test_a_newer_revision_is_refused(db_url: str) -> None:
     engine.dispose()
     with pytest.raises(SchemaMismatchError, match="newer than this evoplat knows"):
         open_store(db_url)
+    with pytest.raises(SchemaMismatchError, match="newer than this evoplat knows"):
+        SqlStore(db_url).upgrade_schema()
 
 
 def test_a_foreign_database_is_refused(sqlite_url: str) -> None:

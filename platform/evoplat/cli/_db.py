@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import typer
 
 from evoplat.cli._common import DbOption, JsonOption, cli_errors, fail, out, print_json
-from evoplat.store import SqlStore, resolve_url
+from evoplat.store import SqlStore, resolve_url, sqlite_path
 
 app = typer.Typer(help="The run database's schema (Alembic migrations).", no_args_is_help=True)
 
@@ -29,7 +31,11 @@ def upgrade(db: DbOption = None) -> None:
 @cli_errors
 def check(db: DbOption = None, json_: JsonOption = False) -> None:
     """Say whether the database is at this evoplat's schema revision (exit 1 if not)."""
-    store = SqlStore(resolve_url(db))
+    url = resolve_url(db)
+    path = sqlite_path(url)
+    if path is not None and not Path(path).exists():
+        raise fail(f"no database at {path} (evoplat db upgrade --db {path} creates one)", 1)
+    store = SqlStore(url)
     try:
         current, head, empty = store.schema()
     finally:

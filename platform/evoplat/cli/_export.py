@@ -43,13 +43,17 @@ def export(
     """
     if out_dir.exists() and not out_dir.is_dir():
         raise fail(f"--out {out_dir}: exists and is not a directory")
-    out_dir.mkdir(parents=True, exist_ok=True)
     store = open_db(db, initialize=False)
+    try:
+        exp_name = store.experiment(experiment).name  # fails before anything is created
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except BaseException:
+        store.close()
+        raise
     tmp = Path(tempfile.mkdtemp(prefix=".evoplat-export-", dir=out_dir))
     try:
         with store.snapshot() as reader:
             runs = _selected_runs(reader, experiment, None)
-            exp_name = runs[0].experiment if runs else reader.experiment(experiment).name
             counts = {}
             for table in TABLES:
                 path = tmp / f"{table}.{fmt.value}"

@@ -25,11 +25,11 @@ from evoplat.cli._common import (
 )
 from evoplat.cli._progress import DriverProgress
 from evoplat.cli._status import effective_status
-from evoplat.driver import Driver, WorkSummary, submit
+from evoplat.driver import Driver, WorkSummary, check_submittable, submit
 from evoplat.execution import Executor, InlineExecutor, ray_executor
 from evoplat.jobs import load_job
 from evoplat.records import ExperimentRecord
-from evoplat.store import SqlStore
+from evoplat.store import SqlStore, resolve_url, sqlite_path
 
 JobArgument = Annotated[
     Path, typer.Argument(help="The job file (TOML; see docs/job-files.md).", show_default=False)
@@ -68,21 +68,35 @@ def _claimable(store: SqlStore, experiment_id: int | None, statuses: tuple[str, 
     )
 
 
-def _drive(
+def _maybe_executor(
     store: SqlStore,
-    *,
-    db: str | None,
-    experiment_id: int | None,
+    experiment: ExperimentRecord | None,
     statuses: tuple[str, ...],
     inline: bool,
     ray_address: str | None,
     workers: int | None,
+) -> Executor | None:
+    """An executor if there are runs to claim (Ray is not started for nothing)."""
+    if inline and ray_address:
+        raise fail("--inline and --ray-address exclude each other")
+    if _claimable(store, experiment.id if experiment else None, statuses) == 0:
+        return None
+    return _executor(inline, ray_address, workers)
+
+
+def _drive(
+    store: SqlStore,
+    executor: Executor | None,
+    *,
+    db: str | None,
+    experiment_id: int | None,
+    statuses: tuple[str, ...],
     quiet: bool,
     lease_seconds: float,
 ) -> WorkSummary:
-    if _claimable(store, experiment_id, statuses) == 0:
-        return WorkSummary()  # nothing to do: do not start Ray
-    executor = _executor(inline, ray_address, workers)
+    """Work the claimable runs on ``executor`` (``None``: there is nothing to do)."""
+    if executor is None:
+        return WorkSummary()
     try:
         progress = DriverProgress(enabled=not quiet)
         driver = Driver(store, executor, lease_seconds=lease_seconds, progress=progress)
@@ -130,6 +144,10 @@ def _report(
     out.print(
         f"  evoplat export {experiment.name} --out results/{experiment.name}{hint}", markup=False
     )
+    if "***" in store.url:
+        out.print(
+            "  (the password is not shown: give your --db URL, or set EVOPLAT_DB)", markup=False
+        )
     out.print(
         '  python -c "import evoplat.analysis as ea; '
         f"g = ea.generations_frame('{where}', '{experiment.name}'); "
@@ -153,13 +171,29 @@ def run(
     """Submit a job and work on its runs until they are done.
 
     Running the same job again continues its unfinished runs (and does nothing if all are
-    finished).
+    finished). Ray is started (or reached) before anything is written, so a cluster that does
+    not answer leaves the database as it was.
     """
     spec = load_job(job, set_ or [])
     if name:
         spec = spec.renamed(name)
-    store = open_db(db)
+    if inline and ray_address:
+        raise fail("--inline and --ray-address exclude each other")
+    statuses = ("queued", "interrupted")
+    executor: Executor | None = None
+    path = sqlite_path(resolve_url(db))
+    if path is not None and not Path(path).exists():
+        executor = _executor(inline, ray_address, workers)  # a new database: work to do
     try:
+        store = open_db(db)
+    except BaseException:
+        if executor is not None:
+            executor.close()
+        raise
+    try:
+        existing = check_submittable(store, spec)
+        if executor is None and (existing is None or _claimable(store, existing.id, statuses) > 0):
+            executor = _executor(inline, ray_address, workers)
         experiment, created = submit(store, spec)
         counts = store.run_counts(experiment.id)
         verb = "created" if created else "continuing"
@@ -170,12 +204,10 @@ def run(
         )
         summary = _drive(
             store,
+            executor,
             db=db,
             experiment_id=experiment.id,
-            statuses=("queued", "interrupted"),
-            inline=inline,
-            ray_address=ray_address,
-            workers=workers,
+            statuses=statuses,
             quiet=quiet,
             lease_seconds=lease_seconds,
         )
@@ -191,6 +223,8 @@ def run(
         if summary.failed:
             raise typer.Exit(1)
     finally:
+        if executor is not None:
+            executor.close()
         store.close()
 
 
@@ -218,7 +252,7 @@ def submit_cmd(
             )
         else:
             out.print(
-                f'experiment "{experiment.name}" (id {experiment.id}) is already queued: '
+                f'experiment "{experiment.name}" (id {experiment.id}) was submitted before: '
                 + ", ".join(f"{n} {s}" for s, n in sorted(counts.items())),
                 markup=False,
             )
@@ -243,14 +277,14 @@ def work(
     store = open_db(db)
     try:
         exp = store.experiment(experiment) if experiment else None
+        statuses = ("queued",)
+        executor = _maybe_executor(store, exp, statuses, inline, ray_address, workers)
         summary = _drive(
             store,
+            executor,
             db=db,
             experiment_id=exp.id if exp else None,
-            statuses=("queued",),
-            inline=inline,
-            ray_address=ray_address,
-            workers=workers,
+            statuses=statuses,
             quiet=quiet,
             lease_seconds=lease_seconds,
         )
@@ -282,14 +316,14 @@ def resume(
     store = open_db(db)
     try:
         exp = store.experiment(experiment) if experiment else None
+        statuses = ("interrupted",)
+        executor = _maybe_executor(store, exp, statuses, inline, ray_address, workers)
         summary = _drive(
             store,
+            executor,
             db=db,
             experiment_id=exp.id if exp else None,
-            statuses=("interrupted",),
-            inline=inline,
-            ray_address=ray_address,
-            workers=workers,
+            statuses=statuses,
             quiet=quiet,
             lease_seconds=lease_seconds,
         )

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from evoplat.driver._driver import DEFAULT_EXECUTION, Driver, Progress, WorkSummary
 from evoplat.driver._owner import Owner, holder_is_dead
-from evoplat.driver._submit import stored_spec, submit
+from evoplat.driver._submit import check_submittable, stored_spec, submit
 
 __all__ = [
     "DEFAULT_EXECUTION",
@@ -12,6 +12,7 @@ __all__ = [
     "Owner",
     "Progress",
     "WorkSummary",
+    "check_submittable",
     "holder_is_dead",
     "stored_spec",
     "submit",

@@ -26,6 +26,24 @@ def stored_spec(spec: JobSpec) -> dict[str, Any]:
     return value
 
 
+def check_submittable(store: Store, spec: JobSpec) -> ExperimentRecord | None:
+    """The experiment this job was submitted as before, or ``None`` if it is new.
+
+    Raises:
+        InputError: an experiment of that name exists with a different job.
+    """
+    try:
+        existing = store.experiment(spec.name)
+    except NotFoundError:
+        return None
+    if existing.spec.get("document") == stored_spec(spec)["document"]:
+        return existing
+    raise InputError(
+        f'an experiment named "{spec.name}" already exists in {store.url} with a different '
+        "job; give this one another name with --name"
+    )
+
+
 def submit(store: Store, spec: JobSpec) -> tuple[ExperimentRecord, bool]:
     """Queue the job's runs; returns the experiment and whether it was created now.
 
@@ -34,18 +52,10 @@ def submit(store: Store, spec: JobSpec) -> tuple[ExperimentRecord, bool]:
     Raises:
         InputError: an experiment of that name exists with a different job.
     """
-    wanted = stored_spec(spec)
-    try:
-        existing = store.experiment(spec.name)
-    except NotFoundError:
-        existing = None
+    existing = check_submittable(store, spec)
     if existing is not None:
-        if existing.spec.get("document") == wanted["document"]:
-            return existing, False
-        raise InputError(
-            f'an experiment named "{spec.name}" already exists in {store.url} with a different '
-            "job; give this one another name with --name"
-        )
+        return existing, False
+    wanted = stored_spec(spec)
     runs = tuple(expand(spec))
     experiment = NewExperiment(
         name=spec.name,

@@ -13,8 +13,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-SEGMENT_BELOW_SECONDS = 0.05
-"""Generations that evaluate faster than this (about 50 Ray round trips) run as segments."""
+SEGMENT_BELOW_SECONDS = 0.25
+"""Generations that evaluate faster than this run as segments: a per-generation task would
+cost one to a few percent in scheduling, and segments batch many runs' evaluations together
+and keep each run's repeated genomes on one worker's memo."""
 
 MAX_RUNS_PER_TASK = 64
 MAX_GENERATIONS_PER_TASK = 1000
@@ -39,7 +41,10 @@ class Plan:
     chunk: int = 1
 
     def describe(self) -> str:
-        cost = f"{self.generation_seconds * 1000:.1f} ms per generation"
+        if self.generation_seconds > 0 and math.isfinite(self.generation_seconds):
+            cost = f"{self.generation_seconds * 1000:.1f} ms per generation"
+        else:
+            cost = "evaluation cost not measured"
         if self.unit == "segment":
             return (
                 f"segments of {self.generations_per_task} generations x {self.runs_per_task} "

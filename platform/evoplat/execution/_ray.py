@@ -79,6 +79,7 @@ class RayExecutor(Executor):
                     # the machine's network address), and "local" always starts a new one: a
                     # cluster file left behind by a killed driver is not a running cluster.
                     _loopback_only(True)
+                    reap_orphaned_ray_agents()
                     ray.init(
                         address="local",
                         num_cpus=num_cpus or os.cpu_count() or 1,
@@ -148,6 +149,34 @@ class RayExecutor(Executor):
             ray.shutdown()
             self._owns = False
             _loopback_only(False)
+
+
+_AGENT_TITLES = ("ray::DashboardAgent", "ray::RuntimeEnvAgent")
+
+
+def reap_orphaned_ray_agents() -> int:
+    """Stop Ray agent processes whose raylet is gone (a driver killed with SIGKILL leaves its
+    local Ray's agents behind, adopted by init); returns how many were stopped."""
+    import psutil
+
+    stopped = 0
+    me = os.getuid()
+    for proc in psutil.process_iter(["name", "cmdline", "ppid", "uids"]):
+        try:
+            title = " ".join(proc.info["cmdline"] or [proc.info["name"] or ""])
+            if (
+                proc.info["ppid"] == 1
+                and proc.info["uids"] is not None
+                and proc.info["uids"].real == me
+                and title.startswith(_AGENT_TITLES)
+            ):
+                proc.kill()
+                stopped += 1
+        except (psutil.Error, OSError):
+            continue
+    if stopped:
+        log.info("stopped %d Ray agents left behind by a killed driver", stopped)
+    return stopped
 
 
 _CLUSTER_DEFAULT = ray_constants.ENABLE_RAY_CLUSTER

@@ -102,6 +102,11 @@ def derive_seed(experiment_seed: int, point: dict[str, Any], replicate: int, rng
     return int.from_bytes(digest[:8], "big") >> (64 - _SEED_BITS[rng])
 
 
+def _resolved(params: dict[str, Any], dotted: str) -> Any:
+    table, _, key = dotted.partition(".")
+    return params[table][key]
+
+
 def expand(spec: JobSpec) -> list[NewRun]:
     """Every run of the experiment: grid points x replicates (or x explicit seeds)."""
     runs: list[NewRun] = []
@@ -110,11 +115,15 @@ def expand(spec: JobSpec) -> list[NewRun]:
     seeds = spec.experiment["seeds"]
     for index, point in enumerate(grid_points(spec)):
         params = resolve_point(spec, point, family, algorithm)
+        # Seeds come from the resolved values, so that 0 and 0.0 name the same grid point.
+        canonical = {key: _resolved(params, key) for key in point}
         for replicate in range(spec.experiment["replicates"]):
             seed = (
                 seeds[replicate]
                 if seeds is not None
-                else derive_seed(spec.experiment["seed"], point, replicate, spec.experiment["rng"])
+                else derive_seed(
+                    spec.experiment["seed"], canonical, replicate, spec.experiment["rng"]
+                )
             )
             runs.append(NewRun(index, replicate, seed, params, dict(point)))
     return runs

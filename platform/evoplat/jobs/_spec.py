@@ -175,14 +175,7 @@ def validate_document(document: Mapping[str, Any], source: str) -> JobSpec:
     if experiment["seeds"] is not None:
         if not experiment["seeds"]:
             raise JobFileError(source, "must list at least one seed", key="experiment.seeds")
-        if "replicates" in document["experiment"] and document["experiment"]["replicates"] != len(
-            experiment["seeds"]
-        ):
-            raise JobFileError(
-                source,
-                "replicates must equal the number of seeds, or be left out",
-                key="experiment.replicates",
-            )
+        # Explicit seeds decide the number of runs per grid point; replicates is ignored.
         experiment["replicates"] = len(experiment["seeds"])
     if experiment["rng"] == "evs-legacy" and any(s >= 2**32 for s in experiment["seeds"] or ()):
         raise JobFileError(

@@ -59,6 +59,12 @@ def schema_state(connection: Connection) -> SchemaState:
     return SchemaState(current=current, head=head_revision(), empty=not tables)
 
 
+def known_revision(revision: str) -> bool:
+    """Whether this evoplat's migrations include ``revision``."""
+    script = ScriptDirectory.from_config(alembic_config())
+    return any(rev.revision == revision for rev in script.walk_revisions())
+
+
 def upgrade(connection: Connection) -> None:
     """Bring the database to the head revision (in the connection's transaction)."""
     command.upgrade(alembic_config(connection), "head")
@@ -74,9 +80,7 @@ def mismatch_message(state: SchemaState, masked_url: str) -> str:
             f"database {masked_url} has tables but no evoplat schema revision; "
             "it is not an evoplat database (use another --db)"
         )
-    script = ScriptDirectory.from_config(alembic_config())
-    known = {rev.revision for rev in script.walk_revisions()}
-    if state.current in known:
+    if known_revision(state.current):
         return (
             f"database {masked_url} is at schema revision {state.current}, this evoplat needs "
             f"{state.head}; run: evoplat db upgrade {db}"

@@ -15,6 +15,7 @@ import threading
 import time
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager, suppress
+from pathlib import Path
 from typing import Any, cast
 
 from sqlalchemy import (
@@ -63,8 +64,8 @@ from evoplat.store._models import (
     Genome,
     Run,
 )
-from evoplat.store._schema import mismatch_message, schema_state, upgrade
-from evoplat.store._url import mask_url, resolve_url
+from evoplat.store._schema import known_revision, mismatch_message, schema_state, upgrade
+from evoplat.store._url import mask_url, resolve_url, sqlite_path
 
 log = logging.getLogger(__name__)
 
@@ -93,7 +94,13 @@ def open_store(db: str | None = None, *, initialize: bool = True) -> SqlStore:
         DatabaseUnavailableError: the database cannot be reached.
         SchemaMismatchError: the database is at another schema revision.
     """
-    store = SqlStore(resolve_url(db))
+    url = resolve_url(db)
+    path = sqlite_path(url)
+    if not initialize and path is not None and not Path(path).exists():
+        raise NotFoundError(
+            f"no database at {path} (evoplat run or evoplat submit creates one; or give --db)"
+        )
+    store = SqlStore(url)
     try:
         store.check_schema(initialize=initialize)
     except BaseException:
@@ -160,10 +167,11 @@ class SqlStore(Store):
 
         @event.listens_for(engine, "connect")
         def _pg_connect(dbapi_conn: Any, _record: Any) -> None:
-            # A commit need not wait for the server's disk: if the *server* crashes, the last
-            # generations may be lost whole (never half), and the next write then fails the
-            # "next generation" check, so the run resumes from its checkpoint. A killed
-            # driver loses nothing that was committed.
+            # A commit need not wait for the server's disk. If the *server* crashes, the last
+            # commits may be lost, each generation whole (never half): the driver stops with
+            # a database error, and `evoplat resume` continues every run from the checkpoint
+            # that survived, deterministically, so the results are the same. A killed driver
+            # loses nothing that was committed.
             with dbapi_conn.cursor() as cur:
                 cur.execute("SET synchronous_commit TO OFF")
             dbapi_conn.commit()
@@ -263,7 +271,8 @@ class SqlStore(Store):
         try:
             with self._engine.begin() as conn:
                 before = schema_state(conn)
-                if before.current is None and not before.empty:
+                unknown = before.current is not None and not known_revision(before.current)
+                if unknown or (before.current is None and not before.empty):
                     raise SchemaMismatchError(mismatch_message(before, self.url))
                 upgrade(conn)
                 return before.current, schema_state(conn).head

@@ -211,3 +211,10 @@ def test_bad_genomes_are_refused_with_a_clear_message() -> None:
         from_json([1, 2, 3], 3)
     with pytest.raises(GenomeFormatError, match="out of range"):
         decode(bytes([3, 1, 2, 9, *([1] * 18)]), 3)
+
+
+def test_giving_one_of_insert_and_delete_derives_the_other() -> None:
+    assert params(p_insert=0.15)["p_delete"] == pytest.approx(0.05)
+    assert params(p_delete=0.15)["p_insert"] == pytest.approx(0.05)
+    p = params(p_modify=0.5, insert_delete_ratio=3.0)
+    assert (p["p_insert"], p["p_delete"]) == (0.375, 0.125)

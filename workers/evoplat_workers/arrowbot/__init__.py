@@ -153,7 +153,10 @@ class ArrowbotFamily(Family[ArrowbotGenome]):
         # The original's expressions, evaluated the same way: with modify = 0.8 and ratio 1
         # both are 0.09999999999999998 and the delete threshold 0.19999999999999996 (replay §3).
         if params["p_delete"] is None:
-            params["p_delete"] = (1.0 - modify) / (params["insert_delete_ratio"] + 1)
+            if params["p_insert"] is None:
+                params["p_delete"] = (1.0 - modify) / (params["insert_delete_ratio"] + 1)
+            else:
+                params["p_delete"] = 1.0 - modify - params["p_insert"]
         if params["p_insert"] is None:
             params["p_insert"] = 1.0 - modify - params["p_delete"]
         total = params["p_insert"] + params["p_delete"] + modify
