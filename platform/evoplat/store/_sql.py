@@ -459,13 +459,40 @@ class SqlStore(Store):
             now,
         )
         checkpoint_row = (run_id, g, dumps(record.checkpoint))
+        advance = sql["advance_first" if g == 0 else "advance"]
         with self._hot_transaction() as cursor:
-            cursor.execute(sql["advance_first" if g == 0 else "advance"], update_params)
-            if cursor.rowcount != 1:
-                raise self._lease_problem(owner, run_id, g)
-            self._insert_many(cursor, "genomes", genome_rows)
-            cursor.execute(sql["generation"], generation_row)
-            cursor.execute(sql["checkpoint"], checkpoint_row)
+            if self.is_sqlite:
+                cursor.execute(advance, update_params)
+                updated = cursor.rowcount
+                if updated == 1:
+                    self._insert_many(cursor, "genomes", genome_rows)
+                    cursor.execute(sql["generation"], generation_row)
+                    cursor.execute(sql["checkpoint"], checkpoint_row)
+            else:
+                # Postgres: every statement in one round trip (psycopg's pipeline mode); if the
+                # lease check matched no row, the transaction is rolled back below.
+                connection = cursor.connection
+                check = connection.cursor()
+                try:
+                    with connection.pipeline():
+                        check.execute(advance, update_params)
+                        self._insert_many(cursor, "genomes", genome_rows)
+                        cursor.execute(sql["generation"], generation_row)
+                        cursor.execute(sql["checkpoint"], checkpoint_row)
+                    updated = check.rowcount
+                except self._dbapi.Error:
+                    # The inserts of a generation that is not ours to write fail too (e.g. a
+                    # duplicate): report the lease or sequence problem if that is what it was.
+                    problem = self._lease_problem(owner, run_id, g)
+                    if problem is not None:
+                        raise problem from None
+                    raise
+                finally:
+                    check.close()
+            if updated != 1:
+                raise self._lease_problem(owner, run_id, g) or LeaseLostError(
+                    f"run {run_id}: generation {g} was not recorded"
+                )
 
     def _insert_many(self, cursor: Any, table: str, rows: list[tuple[Any, ...]]) -> None:
         if not rows:
@@ -482,7 +509,8 @@ class SqlStore(Store):
                 [v for row in chunk for v in row],
             )
 
-    def _lease_problem(self, owner: str, run_id: int, generation: int) -> LeaseLostError:
+    def _lease_problem(self, owner: str, run_id: int, generation: int) -> LeaseLostError | None:
+        """Why ``owner`` may not write ``generation`` of the run (``None``: it may)."""
         with self._read() as conn:
             row = conn.execute(
                 select(_runs.c.status, _runs.c.lease_owner, _runs.c.generation).where(
@@ -496,6 +524,9 @@ class SqlStore(Store):
                 f"run {run_id} is no longer held by this driver (status {row.status}, "
                 f"held by {row.lease_owner or 'nobody'})"
             )
+        expected = 0 if row.generation is None else row.generation + 1
+        if generation == expected:
+            return None
         return LeaseLostError(
             f"run {run_id}: generation {generation} does not follow the recorded generation "
             f"{row.generation}"
