@@ -21,6 +21,7 @@ install: $(STAMP)
 # results are and how to look at them.
 demo: $(STAMP)
 	$(BIN)/evoplat run jobs/quickstart.toml
+	@echo "(the evoplat command is in $(BIN): '. $(BIN)/activate' puts it on your PATH)"
 
 # The whole suite, slow end-to-end and crash tests included; Postgres must answer at
 # $(PG_URL) (it is started if it is installed here but stopped).

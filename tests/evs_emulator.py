@@ -43,6 +43,7 @@ def emulate(
     p_cc: float = 1.0,
     move: bool = True,
     sparse: bool = False,
+    front_period: int = 5,
 ) -> tuple[Path, Path]:
     """Run the emulated server; returns (log path, ini path)."""
     rs = np.random.RandomState(seed)
@@ -152,6 +153,13 @@ def emulate(
     def log(g: int) -> None:
         best = pop[-1]
         lines.append(f"{g} {afpr(best.score)} {best.id} " + " ".join(map(str, best.m + best.w)))
+        if front_period and g % front_period == 0:
+            (folder / f"paretoFront_gen{g}.log").write_text(
+                "# Columns: score ID indivDesc0 indivDesc1 ...\n"
+                + "".join(
+                    f"{afpr(i.score)} {i.id} " + " ".join(map(str, i.m + i.w)) + "\n" for i in front
+                )
+            )
 
     log(0)
     for g in range(1, generations + 1):

@@ -34,6 +34,7 @@ def test_replays_the_original_generation_for_generation(tmp_path: Path, case: di
     )
     assert result.exit_code == 0, result.stdout + result.stderr
     assert "reproduced: all 81 logged generations match" in result.stdout
+    assert "and 17 logged Pareto fronts" in result.stdout
 
 
 def test_reports_the_first_generation_that_differs(tmp_path: Path) -> None:
@@ -50,6 +51,24 @@ def test_reports_the_first_generation_that_differs(tmp_path: Path) -> None:
     assert result.exit_code == 1
     report = json.loads(result.stdout)
     assert report["match"] is False and report["first_difference"]["generation"] == 23
+
+
+def test_reports_a_front_that_differs(tmp_path: Path) -> None:
+    log, ini = emulate(tmp_path, seed=12, generations=30, p_cc=1.0, front_period=1)
+    generation, front = next(
+        (g, f)
+        for g in range(31)
+        if len((f := tmp_path / f"paretoFront_gen{g}.log").read_text().splitlines()) > 2
+    )
+    lines = front.read_text().splitlines()
+    lines[1], lines[-1] = lines[-1], lines[1]  # the same members in another order
+    front.write_text("\n".join(lines) + "\n")
+    result = runner.invoke(app, ["reproduce", str(log), str(ini), "--db",
+                                 str(tmp_path / "r.db"), "--json"])
+    assert result.exit_code == 1
+    report = json.loads(result.stdout)
+    assert report["first_difference"] == {**report["first_difference"],
+                                          "generation": generation, "what": "Pareto front"}
 
 
 def test_unsupported_configurations_are_one_line(tmp_path: Path) -> None:

@@ -22,7 +22,7 @@ from evoplat.driver import Driver, submit
 from evoplat.execution import InlineExecutor
 from evoplat.jobs import apply_overrides
 from evoplat.jobs._spec import validate_document
-from evoplat.reproduce import compare_run, job_document, read_best_log, read_ini
+from evoplat.reproduce import compare_run, job_document, read_best_log, read_front_logs, read_ini
 
 
 @cli_errors
@@ -50,6 +50,15 @@ def reproduce(
             show_default=False,
         ),
     ] = None,
+    fronts: Annotated[
+        Path | None,
+        typer.Option(
+            "--fronts",
+            help="Folder with the server's paretoFront_gen<G>.log files (default: the log's "
+            "folder, if it has any); their fronts are compared member by member.",
+            show_default=False,
+        ),
+    ] = None,
     json_: JsonOption = False,
     quiet: QuietOption = False,
 ) -> None:
@@ -60,6 +69,7 @@ def reproduce(
     """
     log = read_best_log(log_file)
     ini = read_ini(ini_file)
+    front_logs = read_front_logs(fronts if fronts is not None else log_file.parent)
     document = job_document(ini, log, str(ini_file), seed)
     source = f"{ini_file} (replay job)"
     spec = validate_document(apply_overrides(document, set_ or [], source), source)
@@ -71,30 +81,34 @@ def reproduce(
         with stop_on_signals(driver.stop), progress:
             driver.work(experiment_id=experiment.id, statuses=("queued", "interrupted"))
         (run,) = store.runs(experiment.id)
-        difference = compare_run(store, run.id, log)
+        difference = compare_run(store, run.id, log, front_logs)
     finally:
         store.close()
     generations = len(log.lines)
+    front_note = f" and {len(front_logs)} logged Pareto fronts" if front_logs else ""
     if json_:
         print_json(
             {
                 "experiment": experiment.name,
                 "run_id": run.id,
                 "generations_compared": generations,
+                "fronts_compared": len(front_logs),
                 "match": difference is None,
                 "first_difference": None
                 if difference is None
                 else {
                     "generation": difference.generation,
-                    "original": difference.original.__dict__,
-                    "replay": None if difference.replay is None else difference.replay.__dict__,
+                    "what": difference.what,
+                    "original": [g.__dict__ for g in difference.original],
+                    "replay": [g.__dict__ for g in difference.replay],
                 },
             }
         )
     elif difference is None:
         out.print(
             f"reproduced: all {generations} logged generations match (best individual's score, "
-            f'id and genome); the replay is run {run.id} of experiment "{experiment.name}"',
+            f"id and genome){front_note}; the replay is run {run.id} of experiment "
+            f'"{experiment.name}"',
             markup=False,
         )
     else:

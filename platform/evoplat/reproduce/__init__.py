@@ -8,7 +8,14 @@ individual's score (as the server printed it), id and genome.
 from __future__ import annotations
 
 from evoplat.reproduce._compare import Difference, compare_run
-from evoplat.reproduce._files import BestLog, LoggedGenome, afpr, read_best_log, read_ini
+from evoplat.reproduce._files import (
+    BestLog,
+    LoggedGenome,
+    afpr,
+    read_best_log,
+    read_front_logs,
+    read_ini,
+)
 from evoplat.reproduce._translate import job_document, logged_values
 
 __all__ = [
@@ -20,5 +27,6 @@ __all__ = [
     "job_document",
     "logged_values",
     "read_best_log",
+    "read_front_logs",
     "read_ini",
 ]

@@ -110,6 +110,37 @@ def read_best_log(path: str | Path) -> BestLog:
     return BestLog(str(path), evolver, individual, tuple(lines))
 
 
+_FRONT_FILE = re.compile(r"paretoFront_gen(\d+)\.log$")
+
+
+def read_front_logs(folder: str | Path) -> dict[int, tuple[LoggedGenome, ...]]:
+    """The server's ``paretoFront_gen<G>.log`` files in ``folder`` (written with
+    ``logParetoFrontKeepAllGenerations``): generation -> front members in order."""
+    fronts: dict[int, tuple[LoggedGenome, ...]] = {}
+    for path in sorted(Path(folder).glob("paretoFront_gen*.log")):
+        found = _FRONT_FILE.search(path.name)
+        if found is None:
+            continue
+        generation = int(found.group(1))
+        members = []
+        for number, raw in enumerate(path.read_text(encoding="utf-8").splitlines(), start=1):
+            line = raw.strip()
+            if not line or line.startswith("#"):
+                continue
+            parts = line.split()
+            try:
+                float(parts[0])
+                members.append(
+                    LoggedGenome(generation, parts[0], int(parts[1]), tuple(map(int, parts[2:])))
+                )
+            except (IndexError, ValueError):
+                raise InputError(
+                    f"{path}: line {number}: expected 'score id values...', got {line[:60]!r}"
+                ) from None
+        fronts[generation] = tuple(members)
+    return fronts
+
+
 def afpr(number: float, precision: int = 10) -> str:
     """The original's "alignable floating point representation" of a score."""
     if number < 0:
