@@ -144,7 +144,7 @@ def _report(
     out.print(
         f"  evoplat export {experiment.name} --out results/{experiment.name}{hint}", markup=False
     )
-    if "***" in store.url:
+    if "***" in store.url and hint:
         out.print(
             "  (the password is not shown: give your --db URL, or set EVOPLAT_DB)", markup=False
         )
@@ -274,6 +274,8 @@ def work(
     lease_seconds: LeaseOption = 60.0,
 ) -> None:
     """Claim queued runs (and runs whose driver died) and work on them until none is left."""
+    if inline and ray_address:
+        raise fail("--inline and --ray-address exclude each other")
     store = open_db(db)
     try:
         exp = store.experiment(experiment) if experiment else None
@@ -313,6 +315,8 @@ def resume(
     Interrupted means stopped (Ctrl-C, SIGTERM) or held by a driver that died: on this host a
     dead driver is recognised at once, elsewhere once its lease expires.
     """
+    if inline and ray_address:
+        raise fail("--inline and --ray-address exclude each other")
     store = open_db(db)
     try:
         exp = store.experiment(experiment) if experiment else None

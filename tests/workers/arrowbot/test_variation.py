@@ -218,3 +218,10 @@ def test_giving_one_of_insert_and_delete_derives_the_other() -> None:
     assert params(p_delete=0.15)["p_insert"] == pytest.approx(0.05)
     p = params(p_modify=0.5, insert_delete_ratio=3.0)
     assert (p["p_insert"], p["p_delete"]) == (0.375, 0.125)
+
+
+def test_a_derived_probability_out_of_range_is_refused() -> None:
+    with pytest.raises(ParamError, match="at most 1 - p_modify"):
+        params(p_insert=0.3)
+    with pytest.raises(ParamError, match="at most 1 - p_modify"):
+        params(p_delete=0.5)

@@ -159,6 +159,15 @@ class ArrowbotFamily(Family[ArrowbotGenome]):
                 params["p_delete"] = 1.0 - modify - params["p_insert"]
         if params["p_insert"] is None:
             params["p_insert"] = 1.0 - modify - params["p_delete"]
+        for key in ("p_insert", "p_delete"):
+            if not 0.0 <= params[key] <= 1.0:
+                raise ParamError(
+                    key,
+                    "a probability",
+                    has_got=False,
+                    detail=f"comes out as {params[key]!r}: with p_modify = {modify!r} the "
+                    "given p_insert or p_delete must be at most 1 - p_modify",
+                )
         total = params["p_insert"] + params["p_delete"] + modify
         if abs(total - 1.0) > _PROBABILITY_TOLERANCE:
             raise ParamError(
@@ -211,7 +220,9 @@ class ArrowbotFamily(Family[ArrowbotGenome]):
     ) -> dict[str, np.ndarray]:
         return _evaluate.evaluate_batch(genomes, params)
 
-    def summarize(self, front: Sequence[ArrowbotGenome], params: Params) -> dict[str, float]:
+    def summarize(
+        self, front: Sequence[ArrowbotGenome], params: Params, best: ArrowbotGenome | None = None
+    ) -> dict[str, float]:
         return _evaluate.summarize(front, params)
 
     def legacy_ids(self, operator: str) -> tuple[int, int]:
