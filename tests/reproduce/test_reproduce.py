@@ -63,12 +63,16 @@ def test_reports_a_front_that_differs(tmp_path: Path) -> None:
     lines = front.read_text().splitlines()
     lines[1], lines[-1] = lines[-1], lines[1]  # the same members in another order
     front.write_text("\n".join(lines) + "\n")
-    result = runner.invoke(app, ["reproduce", str(log), str(ini), "--db",
-                                 str(tmp_path / "r.db"), "--json"])
+    result = runner.invoke(
+        app, ["reproduce", str(log), str(ini), "--db", str(tmp_path / "r.db"), "--json"]
+    )
     assert result.exit_code == 1
     report = json.loads(result.stdout)
-    assert report["first_difference"] == {**report["first_difference"],
-                                          "generation": generation, "what": "Pareto front"}
+    assert report["first_difference"] == {
+        **report["first_difference"],
+        "generation": generation,
+        "what": "Pareto front",
+    }
 
 
 def test_unsupported_configurations_are_one_line(tmp_path: Path) -> None:

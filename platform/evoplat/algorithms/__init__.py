@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from evoplat.algorithms._age_pareto import AgePareto
 from evoplat.algorithms._contract import Algorithm, Individual, Outcome
 from evoplat.algorithms._registry import ALGORITHMS, load_algorithm
 from evoplat.algorithms._stochastic_pareto import StochasticPareto
@@ -17,6 +18,7 @@ from evoplat.algorithms._streams import (
 __all__ = [
     "ALGORITHMS",
     "RNG_MODES",
+    "AgePareto",
     "Algorithm",
     "DefaultStream",
     "Individual",

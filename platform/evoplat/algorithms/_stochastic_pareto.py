@@ -33,6 +33,7 @@ class StochasticPareto(Algorithm):
 
     name: ClassVar[str] = "stochastic-pareto"
     legacy_rng: ClassVar[bool] = True
+    _metric_objectives: ClassVar[int] = 2  # objectives that are metrics (P&TSM: only the first)
     params: ClassVar[tuple[ParamSpec, ...]] = (
         ParamSpec("population", "int", 50, "population size", minimum=2),
         ParamSpec(
@@ -57,6 +58,15 @@ class StochasticPareto(Algorithm):
             'single-objective ties: "id" (older is dominated) or "none" (the 2015 rule)',
             choices=("id", "none"),
         ),
+        ParamSpec(
+            "population_order",
+            "str",
+            None,
+            "children-first (the 2018 server) or front-first (the 2015 server): the order "
+            "before the stable sort, which decides ties (default: the family's)",
+            choices=("children-first", "front-first"),
+            nullable=True,
+        ),
     )
 
     @classmethod
@@ -75,6 +85,8 @@ class StochasticPareto(Algorithm):
                     objectives,
                 )
         params["objectives"] = objectives
+        if params["population_order"] is None:
+            params["population_order"] = family.population_order
         return params
 
     def __init__(
@@ -89,8 +101,10 @@ class StochasticPareto(Algorithm):
         self._size: int = params["population"]
         self._p_cc: float = params["p_cc"]
         self._id_ties = params["tie_break"] == "id"
-        specs = [family.metric(name) for name in params["objectives"]]
+        specs = [family.metric(name) for name in params["objectives"][: self._metric_objectives]]
         self._objectives = specs
+        self._formats = [family.selection_format(s.name, family_params) for s in specs]
+        self._front_first = params["population_order"] == "front-first"
         self._rng = stream
         # evs-legacy numbers genomes as the original server did (its ids break ties).
         self._legacy_ids = isinstance(stream, LegacyStream)
@@ -175,7 +189,7 @@ class StochasticPareto(Algorithm):
             raise ValueError(f"tell() got {len(metrics)} results for {len(self._pending)} genomes")
         new = tuple(_evaluated(ind, m) for ind, m in zip(self._pending, metrics, strict=True))
         self._pending = []
-        population = list(new) + self._front
+        population = self._front + list(new) if self._front_first else list(new) + self._front
         f0, f1 = self._objective_values(population)
         order = sorted(range(len(population)), key=lambda i: -f0[i])  # stable: worst first
         population = [population[i] for i in order]
@@ -185,7 +199,9 @@ class StochasticPareto(Algorithm):
         front = [m for m, keep in zip(population, front_mask.tolist(), strict=True) if keep]
         best = population[-1]
         summary = {f"best_{name}": value for name, value in (best.metrics or {}).items()}
-        summary.update(self._family.summarize([m.genome for m in front], self._fparams))
+        summary.update(
+            self._family.summarize([m.genome for m in front], self._fparams, best=best.genome)
+        )
         outcome = Outcome(
             generation=self._generation,
             new=new,
@@ -195,7 +211,8 @@ class StochasticPareto(Algorithm):
             summary=summary,
         )
         self._front = front
-        self._selection = {m.genome_id: self._selection[m.genome_id] for m in front}
+        kept = self._selection
+        self._selection = {m.genome_id: kept[m.genome_id] for m in front if m.genome_id in kept}
         self._generation += 1
         self._rng.boundary()
         return outcome
@@ -222,10 +239,10 @@ class StochasticPareto(Algorithm):
             pair = cache.get(m.genome_id)
             if pair is None:
                 metrics = m.metrics or {}
-                a, b = self._objectives
+                (a, b), (fa, fb) = self._objectives, self._formats
                 pair = (
-                    (-1.0 if a.goal == "max" else 1.0) * a.for_selection(metrics[a.name]),
-                    (-1.0 if b.goal == "max" else 1.0) * b.for_selection(metrics[b.name]),
+                    (-1.0 if a.goal == "max" else 1.0) * _rounded(metrics[a.name], fa),
+                    (-1.0 if b.goal == "max" else 1.0) * _rounded(metrics[b.name], fb),
                 )
                 cache[m.genome_id] = pair
             values.append(pair)
@@ -260,6 +277,12 @@ class StochasticPareto(Algorithm):
         np.fill_diagonal(dominated, False)
         mask: np.ndarray = ~dominated.any(axis=1)
         return mask
+
+
+def _rounded(value: float, fmt: str | None) -> float:
+    if fmt is None or value != value or value in (float("inf"), float("-inf")):
+        return value
+    return float(fmt % value)
 
 
 def _evaluated(individual: Individual, metrics: Metrics) -> Individual:

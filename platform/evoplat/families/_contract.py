@@ -111,6 +111,11 @@ class Family(ABC, Generic[G]):
     """Whether ``initial`` and ``mutate`` make the original evolution server's draws, so that
     ``[experiment] rng = "evs-legacy"`` replays original runs (see ``legacy_ids``)."""
 
+    population_order: ClassVar[str] = "children-first"
+    """How the original server put a generation together before sorting it: children then the
+    old front ("children-first", the 2018 Arrowbot server) or the front then the children
+    ("front-first", the 2015 server). It decides the order of genomes with equal scores."""
+
     cacheable: ClassVar[bool] = True
     """Whether a genome's metrics may be remembered and reused (evaluation is deterministic and
     depends only on the genome and the evaluation parameters)."""
@@ -181,9 +186,16 @@ class Family(ABC, Generic[G]):
     def evaluate_batch(self, genomes: Sequence[G], params: Params) -> dict[str, np.ndarray]:
         """Evaluate many genomes at once: one array of ``len(genomes)`` values per metric."""
 
-    def summarize(self, front: Sequence[G], params: Params) -> dict[str, float]:
-        """Family-specific numbers about a generation's front (e.g. Arrowbot's μ)."""
+    def summarize(
+        self, front: Sequence[G], params: Params, best: G | None = None
+    ) -> dict[str, float]:
+        """Family-specific numbers about a generation: its front (e.g. Arrowbot's μ) and its
+        best genome."""
         return {}
+
+    def selection_format(self, metric: str, params: Params) -> str | None:
+        """The format selection rounds ``metric`` through (default: the MetricSpec's)."""
+        return self.metric(metric).selection_format
 
     def legacy_ids(self, operator: str) -> tuple[int, int]:
         """How the original server numbered a genome made by ``operator``: ``(ids it used,
