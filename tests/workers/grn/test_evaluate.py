@@ -48,7 +48,7 @@ def slow_fitness(values: list[int], n: int, *, zero: int = -1, steps: int = 20) 
 
 
 def evaluate(values: list[int], n: int, **kw: object) -> dict[str, float]:
-    out = FAMILY.evaluate_batch([GrnGenome(tuple(values))], params(size=n, **kw))
+    out = FAMILY.evaluate_batch([GrnGenome.of(tuple(values))], params(size=n, **kw))
     return {k: float(v[0]) for k, v in out.items()}
 
 
@@ -85,7 +85,7 @@ def test_random_networks_equal_the_slow_version_bit_for_bit(n: int) -> None:
     for density in (0.05, 0.2, 0.6, 1.0):
         for _ in range(25):
             m = rng.integers(-1, 2, n * n) * (rng.random(n * n) < density)
-            genomes.append(GrnGenome(tuple(int(v) for v in m)))
+            genomes.append(GrnGenome.of(tuple(int(v) for v in m)))
     got = FAMILY.evaluate_batch(genomes, params(size=n))["fitness"]
     for g, f in zip(genomes, got, strict=True):
         assert f == slow_fitness(list(g.values), n)
@@ -160,8 +160,8 @@ def test_q_of_graphs_with_known_communities() -> None:
 
 def test_q_is_reproducible_and_counts_a_self_loop_once() -> None:
     values, n = cliques([4, 4], [(0, 4)])
-    a = FAMILY.q(GrnGenome(tuple(values)))
-    assert a == FAMILY.q(GrnGenome(tuple(values)))
+    a = FAMILY.q(GrnGenome.of(tuple(values)))
+    assert a == FAMILY.q(GrnGenome.of(tuple(values)))
     looped = list(values)
     looped[0] = 1  # a self-loop on gene 0
     q_loop, parts = louvain(looped, n, 0)
@@ -199,7 +199,7 @@ def test_q_is_reproducible_and_counts_a_self_loop_once() -> None:
 
 def test_best_mode_leaves_q_to_the_summary() -> None:
     s = target(6)
-    hopfield = GrnGenome(tuple(s[r] * s[c] for r in range(6) for c in range(6)))
+    hopfield = GrnGenome.of(tuple(s[r] * s[c] for r in range(6) for c in range(6)))
     p = params(size=6, modularity="best")
     assert math.isnan(FAMILY.evaluate_batch([hopfield], p)["q"][0])
     assert FAMILY.summarize([hopfield], p, best=hopfield) == {"best_q": FAMILY.q(hopfield)}

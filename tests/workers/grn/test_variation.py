@@ -45,7 +45,7 @@ def test_each_node_is_picked_with_probability_0_05(monkeypatch: pytest.MonkeyPat
     monkeypatch.setattr(variation, "_mutate_node", counting)
     stream = DefaultStream.seeded(1)
     p = params(size=10)
-    parent = GrnGenome(tuple([1, 0, -1, 0, 0, 1, 0, 0, -1, 0] * 10))
+    parent = GrnGenome.of(tuple([1, 0, -1, 0, 0, 1, 0, 0, -1, 0] * 10))
     trials = SAMPLES // 2
     none = 0
     for _ in range(trials):
@@ -61,8 +61,9 @@ def test_each_node_is_picked_with_probability_0_05(monkeypatch: pytest.MonkeyPat
 def node_ops(column: list[int], rng: DefaultStream, p: dict[str, object], n: int) -> Counter[str]:
     """What happens to node 0's column over many single-node operations."""
     out: Counter[str] = Counter()
+    column = [x & 0xFF for x in column]  # weights as signed bytes
     for _ in range(SAMPLES):
-        v = [0] * (n * n)
+        v = bytearray(n * n)
         for k, x in enumerate(column):
             v[k * n] = x
         before = sum(1 for k in range(n) if v[k * n])
@@ -108,13 +109,13 @@ def test_column_code_and_row_text() -> None:
     stream = DefaultStream.seeded(3)
     n = 5
     p = params(size=n, node_probability=1.0)
-    child, _ = FAMILY.mutate(GrnGenome((0,) * 25), stream, p)
+    child, _ = FAMILY.mutate(GrnGenome.of((0,) * 25), stream, p)
     cols = {i % n for i, v in enumerate(child.values) if v}
     assert len(cols) == n  # every node (column) got exactly one connection
     per_col = Counter(i % n for i, v in enumerate(child.values) if v)
     assert set(per_col.values()) == {1}
     child, _ = FAMILY.mutate(
-        GrnGenome((0,) * 25), stream, params(size=n, node_probability=1.0, mutation_axis="row")
+        GrnGenome.of((0,) * 25), stream, params(size=n, node_probability=1.0, mutation_axis="row")
     )
     per_row = Counter(i // n for i, v in enumerate(child.values) if v)
     assert set(per_row.values()) == {1} and len(per_row) == n
@@ -122,7 +123,7 @@ def test_column_code_and_row_text() -> None:
 
 def test_no_node_picked_still_makes_a_new_genome() -> None:
     stream = DefaultStream.seeded(4)
-    child, op = FAMILY.mutate(GrnGenome((1,) * 4), stream, params(size=2, node_probability=0.0))
+    child, op = FAMILY.mutate(GrnGenome.of((1,) * 4), stream, params(size=2, node_probability=0.0))
     assert op == "no-change" and child.values == (1,) * 4
 
 
@@ -156,7 +157,7 @@ def test_codecs() -> None:
     for _ in range(100):
         g, _ = FAMILY.initial(stream, p)
         assert decode(encode(g), 7) == g and from_json(to_json(g), 7) == g
-    assert to_json(GrnGenome((1, 0, -1, 1)))["matrix"] == [[1, 0], [-1, 1]]
+    assert to_json(GrnGenome.of((1, 0, -1, 1)))["matrix"] == [[1, 0], [-1, 1]]
     with pytest.raises(GenomeFormatError, match="2 rows of 2"):
         from_json({"matrix": [[1, 0]]}, 2)
     with pytest.raises(GenomeFormatError, match="bytes"):

@@ -150,7 +150,9 @@ class GrnFamily(Family[GrnGenome]):
         count = len(genomes)
         if count == 0:
             return {m.name: np.zeros(0) for m in self.metrics}
-        matrices = np.array([g.values for g in genomes], dtype=np.int8).reshape(count, n, n)
+        matrices = np.frombuffer(b"".join(g.cells for g in genomes), dtype=np.int8).reshape(
+            count, n, n
+        )
         fitness = _dynamics.fitness(
             matrices,
             targets=params["targets"],

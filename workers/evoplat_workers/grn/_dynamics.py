@@ -4,8 +4,8 @@ All genomes and all N perturbed starts of each are iterated together: the states
 (genomes, genes, starts) array of booleans (True = +1) and each step is one stacked matrix
 product. With s = 2b - 1, ``A s > 0`` is ``A b > r / 2`` for the row sums r, all exact small
 numbers in float32, so no rounding is involved anywhere in the dynamics. A start stops at the
-first step that leaves its state unchanged (a fixed point); a genome leaves the working set as
-soon as all its starts have stopped. The score then follows the original's floating-point
+first step that leaves its state unchanged (a fixed point); a genome leaves the working set
+once all its starts have reached fixed points. The score then follows the original's floating-point
 order: a sequential sum over the starts of C ``pow(1 - H/N, 5)``, divided by N, and
 ``-expm1(-3 * score)``.
 """
@@ -29,6 +29,11 @@ def attractor_distances(
 ) -> np.ndarray:
     """Hamming distance to ``target`` of the fixed point each perturbed start reaches, or -1.
 
+    A start converges if some update leaves its state unchanged within ``steps`` updates; a
+    fixed point stays fixed, so that is the case exactly when the last two states are equal,
+    and it suffices to compare states now and then: a genome whose starts are all fixed at a
+    check leaves the working set, the others run to the last step.
+
     Args:
         matrices: (genomes, N, N) weights in {-1, 0, 1}.
         target: (N,) the attractor, entries +-1; start k is it with gene k flipped.
@@ -46,24 +51,33 @@ def attractor_distances(
     weights = matrices.astype(np.float32)
     half = weights.sum(axis=2, keepdims=True) / np.float32(2)
     distances = np.full((count, n), -1, dtype=np.int64)
-    active = np.ones((count, n), dtype=bool)
     rows = np.arange(count)
-    for _ in range(steps):
+    for step in range(1, steps + 1):
         product = weights @ state.astype(np.float32)
         following = product >= half if zero_is_positive else product > half
-        fixed = ~(following ^ state).any(axis=1) & active
-        if fixed.any():
-            genome, which = np.nonzero(fixed)
-            distances[rows[genome], which] = (state[genome, :, which] != goal).sum(axis=1)
-            active &= ~fixed
-            alive = active.any(axis=1)
-            if not alive.all():
-                if not alive.any():
+        if step == steps or step in _CHECKS:
+            fixed = ~(following ^ state).any(axis=1)
+            done = fixed.all(axis=1) if step < steps else np.ones(len(rows), dtype=bool)
+            if done.any():
+                genome, which = np.nonzero(fixed & done[:, None])
+                distances[rows[genome], which] = (following[genome, :, which] != goal).sum(
+                    axis=1
+                )
+                keep = ~done
+                if not keep.any():
                     break
-                weights, half, following = weights[alive], half[alive], following[alive]
-                active, rows = active[alive], rows[alive]
+                weights, half, following, rows = (
+                    weights[keep],
+                    half[keep],
+                    following[keep],
+                    rows[keep],
+                )
         state = following
     return distances
+
+
+_CHECKS = frozenset((1, 2, 3, 4, 6, 8, 11, 14, 17))
+"""Steps after which finished genomes leave the working set (most converge early)."""
 
 
 def fitness_of_distances(distances: np.ndarray, n: int) -> np.ndarray:

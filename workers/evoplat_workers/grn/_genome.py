@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from array import array
 from dataclasses import dataclass
+from collections.abc import Sequence
 from typing import Any
 
 from evoplat.families import GenomeFormatError
@@ -15,24 +16,37 @@ class GrnGenome:
     """A Boolean gene regulatory network of N genes.
 
     Attributes:
-        values: the N² weights row-major: ``values[r * N + c]`` is a_rc, the influence of gene
-            c on gene r (the update is s_r <- sigma(sum over c of a_rc s_c)).
+        cells: the N² weights row-major as signed bytes (0xff is -1): cell ``r * N + c`` is
+            a_rc, the influence of gene c on gene r (the update is s_r <- sigma(sum over c of
+            a_rc s_c)). Bytes, because numpy reads a batch of them without conversion.
     """
 
-    values: tuple[int, ...]
+    cells: bytes
+
+    @classmethod
+    def of(cls, values: Sequence[int]) -> GrnGenome:
+        """A genome from its N² weights."""
+        return cls(array("b", values).tobytes())
+
+    @property
+    def values(self) -> tuple[int, ...]:
+        """The N² weights as integers, row-major."""
+        signed = array("b")
+        signed.frombytes(self.cells)
+        return tuple(signed)
 
     @property
     def size(self) -> int:
-        return math.isqrt(len(self.values))
+        return math.isqrt(len(self.cells))
 
     @property
     def connections(self) -> int:
-        return sum(1 for v in self.values if v)
+        return len(self.cells) - self.cells.count(0)
 
 
 def encode(genome: GrnGenome) -> bytes:
     """One byte for N, then the N² weights as signed bytes (0xff is -1)."""
-    return bytes((genome.size,)) + array("b", genome.values).tobytes()
+    return bytes((genome.size,)) + genome.cells
 
 
 def decode(data: bytes, size: int) -> GrnGenome:
@@ -42,12 +56,10 @@ def decode(data: bytes, size: int) -> GrnGenome:
         raise GenomeFormatError(
             f"grn genome bytes: expected {1 + n * n} bytes for N={n}, got {len(data)}"
         )
-    signed = array("b")
-    signed.frombytes(data[1:])
-    values = tuple(signed)
-    if max(values, default=0) > 1 or min(values, default=0) < -1:
+    cells = bytes(data[1:])
+    if cells.translate(None, b"\x00\x01\xff"):
         raise GenomeFormatError(f"grn genome bytes: weights out of range for N={n}")
-    return GrnGenome(values)
+    return GrnGenome(cells)
 
 
 def to_json(genome: GrnGenome) -> dict[str, Any]:
@@ -72,4 +84,4 @@ def from_json(obj: Any, size: int) -> GrnGenome:
     for v in values:
         if isinstance(v, bool) or not isinstance(v, int) or v not in (-1, 0, 1):
             raise GenomeFormatError(f"grn genome: weights must be -1, 0 or 1, got {v!r}")
-    return GrnGenome(tuple(values))
+    return GrnGenome.of(values)

@@ -22,10 +22,10 @@ def initial(rng: RandomStream, params: Params) -> tuple[GrnGenome, str]:
     """``random``: every weight uniform in {-1, 0, 1}; ``sparse``: those draws are made and
     thrown away (as the original did), then the empty network gets one mutation."""
     n: int = params["size"]
-    dense = tuple(rng.below(3) - 1 for _ in range(n * n))
+    dense = [rng.below(3) - 1 for _ in range(n * n)]
     if params["initial"] == "random":
-        return GrnGenome(dense), "init-random"
-    sparse, _ = mutate(GrnGenome((0,) * (n * n)), rng, params)
+        return GrnGenome.of(dense), "init-random"
+    sparse, _ = mutate(GrnGenome(bytes(n * n)), rng, params)
     return sparse, "init-sparse"
 
 
@@ -34,17 +34,17 @@ def mutate(genome: GrnGenome, rng: RandomStream, params: Params) -> tuple[GrnGen
     operation on its column [code] (its influence on the others) or row [text] (its inputs).
     A mutation that picks no node still makes a new genome [code]."""
     n = genome.size
-    v = list(genome.values)
+    v = bytearray(genome.cells)  # signed weights as bytes: 0, 1, and 255 for -1
     picked = 0
     mu: float = params["node_probability"]
     for node in range(n):
         if rng.random() < mu:
             _mutate_node(v, node, n, rng, params)
             picked += 1
-    return GrnGenome(tuple(v)), ("node-mutation" if picked else "no-change")
+    return GrnGenome(bytes(v)), ("node-mutation" if picked else "no-change")
 
 
-def _mutate_node(v: list[int], node: int, n: int, rng: RandomStream, params: Params) -> None:
+def _mutate_node(v: bytearray, node: int, n: int, rng: RandomStream, params: Params) -> None:
     if params["mutation_axis"] == "column":
         slots = [k * n + node for k in range(n)]
     else:
@@ -79,13 +79,16 @@ def _mutate_node(v: list[int], node: int, n: int, rng: RandomStream, params: Par
             _insert(v, slots, regulators, rng)
 
 
-def _delete(v: list[int], slots: list[int], regulators: int, rng: RandomStream) -> None:
+def _delete(v: bytearray, slots: list[int], regulators: int, rng: RandomStream) -> None:
     pos = rng.below(regulators)
     nonzero = [s for s in slots if v[s]]
     v[nonzero[pos]] = 0
 
 
-def _insert(v: list[int], slots: list[int], regulators: int, rng: RandomStream) -> None:
+def _insert(v: bytearray, slots: list[int], regulators: int, rng: RandomStream) -> None:
     pos = rng.below(len(slots) - regulators)
     zeros = [s for s in slots if not v[s]]
-    v[zeros[pos]] = -1 if rng.random() < 0.5 else 1
+    v[zeros[pos]] = _MINUS_ONE if rng.random() < 0.5 else 1
+
+
+_MINUS_ONE = 0xFF  # -1 as a signed byte
