@@ -25,8 +25,9 @@ FAMILY = load_family("grn")
 
 def run_genomes(n: int, initial: str, generations: int) -> list:
     fparams = FAMILY.resolve({"size": n, "initial": initial, "modularity": "best"})
-    aparams = StochasticPareto.resolve({"population": 100, "p_cc": 0.25, "tie_break": "none"},
-                                       FAMILY)
+    aparams = StochasticPareto.resolve(
+        {"population": 100, "p_cc": 0.25, "tie_break": "none"}, FAMILY
+    )
     algo = StochasticPareto.create(FAMILY, fparams, aparams, seed=5, rng="default")
     seen = []
     for _ in range(generations + 1):
@@ -67,8 +68,7 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true")
     args = parser.parse_args()
     gens = 10 if args.quick else 60
-    print(f"{'N':>3} {'genomes':>8} {'baseline/s':>11} {'batched/s':>10} {'ratio':>7} "
-          f"{'Q/s':>8}")
+    print(f"{'N':>3} {'genomes':>8} {'baseline/s':>11} {'batched/s':>10} {'ratio':>7} {'Q/s':>8}")
     for n in (10, 30):
         genomes = run_genomes(n, "random", gens) + run_genomes(n, "sparse", gens)
         step = max(1, len(genomes) // 2000)
@@ -80,10 +80,13 @@ def main() -> None:
         t_base = best_of(1, lambda b=base: [baseline_fitness(g, n) for g in b]) / len(base)
         t_batch = best_of(3, lambda s=sample: FAMILY.evaluate_batch(s, params)) / len(sample)
         t_q = best_of(1, lambda s=sample[:300]: [FAMILY.q(g) for g in s]) / 300
-        print(f"{n:>3} {len(genomes):>8} {1 / t_base:>11,.0f} {1 / t_batch:>10,.0f} "
-              f"{t_base / t_batch:>6.0f}x {1 / t_q:>8,.0f}")
-    print("batched: 2000 genomes per call (a segment task's lockstep batch); target >= 50x "
-          "at N = 30")
+        print(
+            f"{n:>3} {len(genomes):>8} {1 / t_base:>11,.0f} {1 / t_batch:>10,.0f} "
+            f"{t_base / t_batch:>6.0f}x {1 / t_q:>8,.0f}"
+        )
+    print(
+        "batched: 2000 genomes per call (a segment task's lockstep batch); target >= 50x at N = 30"
+    )
 
 
 if __name__ == "__main__":

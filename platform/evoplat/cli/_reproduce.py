@@ -22,7 +22,14 @@ from evoplat.driver import Driver, submit
 from evoplat.execution import InlineExecutor
 from evoplat.jobs import apply_overrides
 from evoplat.jobs._spec import validate_document
-from evoplat.reproduce import compare_run, job_document, read_best_log, read_front_logs, read_ini
+from evoplat.reproduce import (
+    compare_run,
+    job_document,
+    read_best_log,
+    read_front_logs,
+    read_ini,
+    read_population_logs,
+)
 
 
 @cli_errors
@@ -59,17 +66,32 @@ def reproduce(
             show_default=False,
         ),
     ] = None,
+    populations: Annotated[
+        Path | None,
+        typer.Option(
+            "--populations",
+            help="Folder with the server's population_gen<G>.log files (default: the log's "
+            "folder, if it has any); their sorted populations are compared member by member.",
+            show_default=False,
+        ),
+    ] = None,
     json_: JsonOption = False,
     quiet: QuietOption = False,
 ) -> None:
     """Run an original server's experiment again in evs-legacy mode and compare the best
-    individual (score, id, genome) of every logged generation; exit 1 at the first difference.
+    individual (score, id, genome) of every logged generation, and the logged Pareto fronts or
+    populations member by member; exit 1 at the first difference.
+
+    Understands the 2018 Arrowbot server and the 2015 GRN server (P&CC, P&TSM).
 
     The replay is recorded in the database like any run (experiment "reproduce-SEED").
     """
     log = read_best_log(log_file)
     ini = read_ini(ini_file)
     front_logs = read_front_logs(fronts if fronts is not None else log_file.parent)
+    population_logs = read_population_logs(
+        populations if populations is not None else log_file.parent
+    )
     document = job_document(ini, log, str(ini_file), seed)
     source = f"{ini_file} (replay job)"
     spec = validate_document(apply_overrides(document, set_ or [], source), source)
@@ -81,11 +103,13 @@ def reproduce(
         with stop_on_signals(driver.stop), progress:
             driver.work(experiment_id=experiment.id, statuses=("queued", "interrupted"))
         (run,) = store.runs(experiment.id)
-        difference = compare_run(store, run.id, log, front_logs)
+        difference = compare_run(store, run.id, log, front_logs, population_logs)
     finally:
         store.close()
     generations = len(log.lines)
     front_note = f" and {len(front_logs)} logged Pareto fronts" if front_logs else ""
+    if population_logs:
+        front_note += f" and {len(population_logs)} logged populations"
     if json_:
         print_json(
             {
@@ -93,6 +117,7 @@ def reproduce(
                 "run_id": run.id,
                 "generations_compared": generations,
                 "fronts_compared": len(front_logs),
+                "populations_compared": len(population_logs),
                 "match": difference is None,
                 "first_difference": None
                 if difference is None

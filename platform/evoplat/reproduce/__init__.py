@@ -2,7 +2,8 @@
 
 Reads the server's configuration (``evs.ini``) and its best-individual log, runs the same
 experiment in ``rng = "evs-legacy"`` mode and compares, generation by generation, the best
-individual's score (as the server printed it), id and genome.
+individual's score (as the server printed it), id and genome, and every member of the logged Pareto
+fronts (2018 Arrowbot server) or sorted populations (2015 GRN server).
 """
 
 from __future__ import annotations
@@ -15,18 +16,22 @@ from evoplat.reproduce._files import (
     read_best_log,
     read_front_logs,
     read_ini,
+    read_population_logs,
 )
-from evoplat.reproduce._translate import job_document, logged_values
+from evoplat.reproduce._translate import Dialect, dialect_of, job_document, logged_values
 
 __all__ = [
     "BestLog",
+    "Dialect",
     "Difference",
     "LoggedGenome",
     "afpr",
     "compare_run",
+    "dialect_of",
     "job_document",
     "logged_values",
     "read_best_log",
     "read_front_logs",
     "read_ini",
+    "read_population_logs",
 ]

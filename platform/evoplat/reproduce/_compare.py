@@ -1,12 +1,12 @@
-"""Comparing a recorded run with an original best-individual log."""
+"""Comparing a recorded run with an original server's logs."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 from evoplat.families import load_family
-from evoplat.reproduce._files import BestLog, LoggedGenome, afpr
-from evoplat.reproduce._translate import logged_values
+from evoplat.reproduce._files import BestLog, LoggedGenome
+from evoplat.reproduce._translate import dialect_of
 from evoplat.store import Store
 
 
@@ -43,20 +43,39 @@ class _Replay:
     def __init__(self, store: Store, run_id: int):
         self.store, self.run_id = store, run_id
         run = store.run(run_id)
-        self.family = load_family(run.params["family"]["name"])
+        name = run.params["family"]["name"]
+        self.family = load_family(name)
+        self.dialect = dialect_of(name)
         self.fparams = self.family.resolve(
             {k: v for k, v in run.params["family"].items() if k != "name"}
         )
 
     def logged(self, generation: int, genome_ids: list[int]) -> tuple[LoggedGenome, ...]:
+        by_id = {g.genome_id: g for g in self.store.genomes(self.run_id, genome_ids)}
         out = []
-        for g in self.store.genomes(self.run_id, genome_ids):
-            score = float("%.10e" % -g.metrics["error"])
-            values = logged_values(
-                self.family.to_json(self.family.decode(g.data, self.fparams), self.fparams)
+        for genome_id in genome_ids:
+            g = by_id[genome_id]
+            genome_json = self.family.to_json(
+                self.family.decode(g.data, self.fparams), self.fparams
             )
-            out.append(LoggedGenome(generation, afpr(score), g.local_id, values))
+            out.append(
+                LoggedGenome(
+                    generation,
+                    self.dialect.score_text(g.metrics, self.fparams),
+                    g.local_id,
+                    self.dialect.values(genome_json),
+                )
+            )
         return tuple(out)
+
+    def members(self, table: str) -> dict[int, list[int]]:
+        """generation -> genome ids of the population or the front, in order."""
+        found: dict[int, list[int]] = {}
+        column = 3 if table == "population" else 4
+        for row in self.store.rows(table, [self.run_id]):  # type: ignore[arg-type]
+            generation, genome_id = int(row[1]), int(row[column])  # type: ignore[call-overload]
+            found.setdefault(generation, []).append(genome_id)
+        return found
 
 
 def replay_lines(store: Store, run_id: int) -> dict[int, LoggedGenome]:
@@ -71,17 +90,21 @@ def compare_run(
     run_id: int,
     log: BestLog,
     fronts: dict[int, tuple[LoggedGenome, ...]] | None = None,
+    populations: dict[int, tuple[LoggedGenome, ...]] | None = None,
 ) -> Difference | None:
     """The first difference between the run and the original's files, or ``None`` if every
     logged generation matches: the best individual (score as printed, id, genome) and, where
-    front logs are given, every front member in order."""
+    front or population logs are given, every member in order."""
     ours = replay_lines(store, run_id)
     replay = _Replay(store, run_id)
-    our_fronts: dict[int, list[int]] = {}
-    if fronts:
-        for _run, generation, _pos, _pop, genome_id in store.rows("fronts", [run_id]):
-            our_fronts.setdefault(int(generation), []).append(int(genome_id))  # type: ignore[call-overload]
-    generations = sorted({line.generation for line in log.lines} | set(fronts or {}))
+    member_logs = [
+        ("Pareto front", "fronts", fronts or {}),
+        ("population", "population", populations or {}),
+    ]
+    recorded = {table: replay.members(table) for _what, table, logs in member_logs if logs}
+    generations = sorted(
+        {line.generation for line in log.lines}.union(*(logs for _w, _t, logs in member_logs))
+    )
     by_generation = {line.generation: line for line in log.lines}
     for generation in generations:
         line = by_generation.get(generation)
@@ -89,9 +112,11 @@ def compare_run(
             mine = ours.get(generation)
             if mine is None or _key(mine) != _key(line):
                 return Difference(generation, "best individual", (line,), (mine,) if mine else ())
-        if fronts and generation in fronts:
-            theirs = fronts[generation]
-            mine_front = replay.logged(generation, our_fronts.get(generation, []))
-            if [_key(g) for g in mine_front] != [_key(g) for g in theirs]:
-                return Difference(generation, "Pareto front", theirs, mine_front)
+        for what, table, logs in member_logs:
+            if generation not in logs:
+                continue
+            theirs = logs[generation]
+            mine_members = replay.logged(generation, recorded[table].get(generation, []))
+            if [_key(g) for g in mine_members] != [_key(g) for g in theirs]:
+                return Difference(generation, what, theirs, mine_members)
     return None

@@ -98,7 +98,7 @@ def read_best_log(path: str | Path) -> BestLog:
         try:
             generation, score, local_id = int(parts[0]), parts[1], int(parts[2])
             float(score)
-            values = tuple(int(v) for v in parts[3:])
+            values = tuple(_integers(parts[3:]))
         except (IndexError, ValueError):
             raise InputError(
                 f"{path}: line {number}: expected 'generation score id values...', "
@@ -111,14 +111,27 @@ def read_best_log(path: str | Path) -> BestLog:
 
 
 _FRONT_FILE = re.compile(r"paretoFront_gen(\d+)\.log$")
+_POPULATION_FILE = re.compile(r"population\d*_gen(\d+)\.log$")
 
 
 def read_front_logs(folder: str | Path) -> dict[int, tuple[LoggedGenome, ...]]:
     """The server's ``paretoFront_gen<G>.log`` files in ``folder`` (written with
     ``logParetoFrontKeepAllGenerations``): generation -> front members in order."""
+    return _read_member_logs(folder, "paretoFront_gen*.log", _FRONT_FILE)
+
+
+def read_population_logs(folder: str | Path) -> dict[int, tuple[LoggedGenome, ...]]:
+    """The server's ``population[<seed>]_gen<G>.log`` files: generation -> the whole sorted
+    population."""
+    return _read_member_logs(folder, "population*_gen*.log", _POPULATION_FILE)
+
+
+def _read_member_logs(
+    folder: str | Path, pattern: str, name: re.Pattern[str]
+) -> dict[int, tuple[LoggedGenome, ...]]:
     fronts: dict[int, tuple[LoggedGenome, ...]] = {}
-    for path in sorted(Path(folder).glob("paretoFront_gen*.log")):
-        found = _FRONT_FILE.search(path.name)
+    for path in sorted(Path(folder).glob(pattern)):
+        found = name.search(path.name)
         if found is None:
             continue
         generation = int(found.group(1))
@@ -131,7 +144,7 @@ def read_front_logs(folder: str | Path) -> dict[int, tuple[LoggedGenome, ...]]:
             try:
                 float(parts[0])
                 members.append(
-                    LoggedGenome(generation, parts[0], int(parts[1]), tuple(map(int, parts[2:])))
+                    LoggedGenome(generation, parts[0], int(parts[1]), tuple(_integers(parts[2:])))
                 )
             except (IndexError, ValueError):
                 raise InputError(
@@ -139,6 +152,25 @@ def read_front_logs(folder: str | Path) -> dict[int, tuple[LoggedGenome, ...]]:
                 ) from None
         fronts[generation] = tuple(members)
     return fronts
+
+
+def _integers(texts: list[str]) -> list[int]:
+    """Logged weights: integers, or floats with nothing after the point (numpy floats)."""
+    out = []
+    for text in texts:
+        value = float(text)
+        if not value.is_integer():
+            raise ValueError(text)
+        out.append(int(value))
+    return out
+
+
+def py2_str(number: float) -> str:
+    """Python 2's ``str(float)``: 12 significant digits, ``.0`` added to a whole number."""
+    text = "%.12g" % number
+    if text.lstrip("-").isdigit():
+        text += ".0"
+    return text
 
 
 def afpr(number: float, precision: int = 10) -> str:

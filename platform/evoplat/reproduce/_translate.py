@@ -1,11 +1,19 @@
-"""From an original server configuration to an evoplat job (``rng = "evs-legacy"``)."""
+"""From an original server configuration to an evoplat job (``rng = "evs-legacy"``).
+
+Two servers are understood: the 2018 Arrowbot server
+(``cluneSimplifiedMorphologyControlIndividuals`` with ``compositeFixedProbabilities``) and the
+2015 GRN server (``triVecAdvMutESWLike`` with ``cluneSimplifiedStochastic``, ``cluneSimplified``
+or ``afpo2``). A :class:`Dialect` says how each printed its logs.
+"""
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
 from typing import Any
 
 from evoplat.errors import InputError
-from evoplat.reproduce._files import BestLog
+from evoplat.reproduce._files import BestLog, afpr, py2_str
 
 ARROWBOT_EVOLVERS = ("cluneSimplifiedMorphologyControlIndividuals",)
 MORPHOLOGY_MUTATIONS = {
@@ -21,6 +29,39 @@ def _get(section: dict[str, str], key: str, where: str) -> str:
     return section[key]
 
 
+GRN_EVOLVERS = {
+    "cluneSimplifiedStochastic": "stochastic-pareto",
+    "cluneSimplified": "stochastic-pareto",
+    "afpo2": "age-pareto",
+}
+
+
+@dataclass(frozen=True)
+class Dialect:
+    """How a server printed a genome's score and values."""
+
+    family: str
+
+    def score_text(self, metrics: dict[str, float], params: dict[str, Any]) -> str:
+        if self.family == "arrowbot":
+            # The evaluator printed -error as %.10e; the server printed the parsed score.
+            return afpr(float("%.10e" % -metrics["error"]))
+        # Python 2's str(float): 12 significant digits, of the score the server held.
+        fitness = metrics["fitness"]
+        if params.get("score_format") == "12g":
+            fitness = float("%.12g" % fitness)
+        return py2_str(fitness)
+
+    def values(self, genome_json: dict[str, Any]) -> tuple[int, ...]:
+        if self.family == "arrowbot":
+            return logged_values(genome_json)
+        return tuple(v for row in genome_json["matrix"] for v in row)
+
+
+def dialect_of(family: str) -> Dialect:
+    return Dialect(family)
+
+
 def job_document(
     ini: dict[str, dict[str, str]], log: BestLog, ini_path: str, seed: int | None
 ) -> dict[str, Any]:
@@ -30,15 +71,18 @@ def job_document(
         InputError: the configuration is not one evoplat can replay (says which key).
     """
     classes = ini.get("classes", {})
-    indiv = ini.get("indivParams", {})
-    evol = ini.get("evolParams", {})
     evolver = classes.get("evolver", "")
     individual = classes.get("individual", "")
+    if evolver in GRN_EVOLVERS and individual == "triVecAdvMutESWLike":
+        return _grn_job(ini, log, ini_path, seed)
+    indiv = ini.get("indivParams", {})
+    evol = ini.get("evolParams", {})
     if evolver not in ARROWBOT_EVOLVERS or individual != "compositeFixedProbabilities":
         raise InputError(
             f"{ini_path}: [classes] evolver = {evolver or '?'}, individual = "
             f"{individual or '?'}: evoplat replays the Arrowbot server "
-            f"({', '.join(ARROWBOT_EVOLVERS)} with compositeFixedProbabilities)"
+            f"({', '.join(ARROWBOT_EVOLVERS)} with compositeFixedProbabilities) and the 2015 "
+            f"GRN server ({', '.join(GRN_EVOLVERS)} with triVecAdvMutESWLike)"
         )
     where = f"{ini_path}: [indivParams]"
     morph_class = _get(indiv, "compositeClass0", where)
@@ -64,11 +108,7 @@ def job_document(
         raise InputError(f"{ewhere} initialPopulationType = {initial}: expected random or sparse")
     if "noiseAmplitude" in evol:
         raise InputError(f"{ewhere} noiseAmplitude: noisy evaluations are not replayed")
-    run_seed = seed if seed is not None else log.seed
-    if run_seed is None and "randomSeed" in evol:
-        run_seed = int(evol["randomSeed"])
-    if run_seed is None:
-        raise InputError(f"{ini_path}: no randomSeed (give it with --seed)")
+    run_seed = _seed(log, evol, seed, ini_path)
     generations = int(_get(evol, "genStopAfter", ewhere))
     last_logged = max(line.generation for line in log.lines)
     return {
@@ -93,6 +133,66 @@ def job_document(
             "population": int(_get(evol, "populationSize", ewhere)),
             "p_cc": float(evol.get("secondObjectiveProbability", "1.0")),
         },
+        "execution": {"unit": "segment"},
+    }
+
+
+def _seed(log: BestLog, evol: dict[str, str], seed: int | None, ini_path: str) -> int:
+    run_seed = seed if seed is not None else log.seed
+    if run_seed is None and "randomSeed" in evol:
+        run_seed = int(evol["randomSeed"])
+    if run_seed is None:
+        raise InputError(f"{ini_path}: no randomSeed (give it with --seed)")
+    return run_seed
+
+
+def _grn_job(
+    ini: dict[str, dict[str, str]], log: BestLog, ini_path: str, seed: int | None
+) -> dict[str, Any]:
+    indiv = ini.get("indivParams", {})
+    evol = ini.get("evolParams", {})
+    evolver = ini["classes"]["evolver"]
+    where = f"{ini_path}: [indivParams]"
+    length = int(_get(indiv, "length", where))
+    n = math.isqrt(length)
+    if n * n != length:
+        raise InputError(f"{where} length = {length}: expected N^2 weights")
+    ewhere = f"{ini_path}: [evolParams]"
+    initial = _get(evol, "initialPopulationType", ewhere)
+    if initial not in ("random", "sparse"):
+        raise InputError(f"{ewhere} initialPopulationType = {initial}: expected random or sparse")
+    if "noiseAmplitude" in evol:
+        raise InputError(f"{ewhere} noiseAmplitude: noisy evaluations are not replayed")
+    run_seed = _seed(log, evol, seed, ini_path)
+    algorithm: dict[str, Any] = {
+        "name": GRN_EVOLVERS[evolver],
+        "population": int(_get(evol, "populationSize", ewhere)),
+    }
+    if evolver == "cluneSimplifiedStochastic":
+        algorithm.update(
+            p_cc=float(_get(evol, "secondObjectiveProbability", ewhere)), tie_break="none"
+        )
+    elif evolver == "cluneSimplified":
+        algorithm.update(p_cc=1.0, tie_break="none")
+    generations = int(_get(evol, "genStopAfter", ewhere))
+    return {
+        "experiment": {
+            "name": f"reproduce-{run_seed}",
+            "description": f"Replay of {log.path} with {ini_path}",
+            "rng": "evs-legacy",
+            "seeds": [run_seed],
+            "generations": min(generations, max(line.generation for line in log.lines)),
+        },
+        "family": {
+            "name": "grn",
+            "size": n,
+            "initial": initial,
+            "node_probability": float(_get(indiv, "mutProbability", where)),
+            "p_density_preserving": float(_get(indiv, "mutExploration", where)),
+            "insert_delete_ratio": float(indiv.get("mutInsDelRatio", "1")),
+            "modularity": "best",
+        },
+        "algorithm": algorithm,
         "execution": {"unit": "segment"},
     }
 

@@ -60,9 +60,7 @@ def attractor_distances(
             done = fixed.all(axis=1) if step < steps else np.ones(len(rows), dtype=bool)
             if done.any():
                 genome, which = np.nonzero(fixed & done[:, None])
-                distances[rows[genome], which] = (following[genome, :, which] != goal).sum(
-                    axis=1
-                )
+                distances[rows[genome], which] = (following[genome, :, which] != goal).sum(axis=1)
                 keep = ~done
                 if not keep.any():
                     break
