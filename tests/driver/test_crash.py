@@ -45,11 +45,36 @@ population = 30
 task_seconds = 0.2
 """
 
-TOTAL = 4 * 1501
-
 # The same in evs-legacy mode: the original server's MT19937 stream and ids.
 LEGACY_JOB = JOB.replace("seed = 5\nreplicates = 2", 'rng = "evs-legacy"\nseeds = [46900213, 5]')
 assert LEGACY_JOB != JOB
+
+# GRN with P&TSM, whose state holds every genome's age, and P&CC, in evs-legacy mode.
+GRN_JOB = """
+[experiment]
+name = "crash-grn"
+rng = "evs-legacy"
+seeds = [3, 4]
+generations = 1500
+
+[family]
+name = "grn"
+size = 10
+modularity = "best"
+
+[algorithm]
+name = "age-pareto"
+population = 30
+
+[sweep]
+"family.initial" = ["random", "sparse"]
+
+[execution]
+task_seconds = 0.2
+"""
+
+JOBS = {"default": JOB, "evs-legacy": LEGACY_JOB, "grn": GRN_JOB}
+TOTAL = 4 * 1501
 
 
 def recorded(db: Path) -> int:
@@ -88,19 +113,17 @@ def uninterrupted(folder: Path, text: str) -> str:
 
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory: pytest.TempPathFactory) -> dict[str, str]:
-    return {
-        "default": uninterrupted(tmp_path_factory.mktemp("reference"), JOB),
-        "evs-legacy": uninterrupted(tmp_path_factory.mktemp("legacy"), LEGACY_JOB),
-    }
+    return {name: uninterrupted(tmp_path_factory.mktemp(name), text) for name, text in JOBS.items()}
 
 
 @pytest.mark.parametrize(
-    "fraction, rng", [(0.1, "default"), (0.5, "default"), (0.9, "default"), (0.4, "evs-legacy")]
+    "fraction, job_name",
+    [(0.1, "default"), (0.5, "default"), (0.9, "default"), (0.4, "evs-legacy"), (0.6, "grn")],
 )
 def test_sigkill_then_resume_equals_the_uninterrupted_run(
-    reference: dict[str, str], tmp_path: Path, evoplat_bin: str, fraction: float, rng: str
+    reference: dict[str, str], tmp_path: Path, evoplat_bin: str, fraction: float, job_name: str
 ) -> None:
-    job = write_job(tmp_path, JOB if rng == "default" else LEGACY_JOB)
+    job = write_job(tmp_path, JOBS[job_name])
     db = tmp_path / "crash.db"
     proc = subprocess.Popen(
         [evoplat_bin, "run", str(job), "--db", str(db), "--quiet", "--workers", "2"],
@@ -135,4 +158,4 @@ def test_sigkill_then_resume_equals_the_uninterrupted_run(
     # The dead driver is recognised at once: no waiting for its 60 s lease to expire.
     assert time.monotonic() - start < 55
     assert recorded(db) == TOTAL
-    assert_same_results(reference[rng], f"sqlite:///{db}")
+    assert_same_results(reference[job_name], f"sqlite:///{db}")

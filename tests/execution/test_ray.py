@@ -39,6 +39,41 @@ def test_a_sweep_through_ray_records_what_inline_records(
     assert_same_results(reference, db_url)
 
 
+GRN_JOB = """
+[experiment]
+name = "grn-ray"
+seed = 2
+replicates = 2
+generations = 40
+
+[family]
+name = "grn"
+size = 8
+
+[algorithm]
+name = "stochastic-pareto"
+population = 24
+p_cc = 0.25
+tie_break = "none"
+
+[sweep]
+"family.initial" = ["random", "sparse"]
+"""
+
+
+@pytest.mark.parametrize("unit", ["segment", "generation"])
+def test_a_grn_sweep_through_ray_records_what_inline_records(
+    ray_cluster: None, db_url: str, tmp_path: Path, unit: str
+) -> None:
+    job = write_job(tmp_path, GRN_JOB)
+    reference = f"sqlite:///{tmp_path / 'inline.db'}"
+    work(reference, job, InlineExecutor(), [f"execution.unit={unit}"])
+    executor = ray_executor()
+    work(db_url, job, executor, [f"execution.unit={unit}"])
+    executor.close()
+    assert_same_results(reference, db_url)
+
+
 def test_failing_evaluations_on_ray_are_retried_recorded_and_fail_the_run(
     ray_cluster: None, sqlite_url: str, tmp_path: Path
 ) -> None:
