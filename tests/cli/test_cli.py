@@ -13,6 +13,7 @@ from typer.testing import CliRunner
 
 from evoplat.cli import app
 from evoplat.store import open_store
+from evoplat.store._schema import head_revision
 
 from conftest import ROOT, SMALL_JOB, write_job
 
@@ -235,9 +236,9 @@ def test_db_upgrade_and_check(tmp_path: Path) -> None:
     code, _, err = cli("db", "check", "--db", db)
     assert code == 1 and "evoplat db upgrade" in err
     code, out, _ = cli("db", "upgrade", "--db", db)
-    assert code == 0 and "-> 0001" in out
+    assert code == 0 and f"-> {head_revision()}" in out
     code, out, _ = cli("db", "upgrade", "--db", db)
-    assert code == 0 and "already at schema revision 0001" in out
+    assert code == 0 and f"already at schema revision {head_revision()}" in out
     code, out, _ = cli("db", "check", "--db", db, "--json")
     assert code == 0 and json.loads(out)["up_to_date"] is True
 

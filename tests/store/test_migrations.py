@@ -3,17 +3,19 @@
 from __future__ import annotations
 
 import shutil
+import sqlite3
 from pathlib import Path
 
 import pytest
 import sqlalchemy as sa
+from alembic import command
 from alembic.autogenerate import compare_metadata
 from alembic.runtime.migration import MigrationContext
 
 from evoplat.errors import NotFoundError, SchemaMismatchError
 from evoplat.store import SqlStore, open_store
 from evoplat.store._models import Base
-from evoplat.store._schema import head_revision
+from evoplat.store._schema import alembic_config, head_revision
 
 FIXTURES = Path(__file__).parent / "fixtures"
 
@@ -82,3 +84,37 @@ def test_the_committed_revision_0001_database_opens_and_reads(tmp_path: Path) ->
     assert len(list(store.rows("genomes", [runs[0].id]))) > 12
     assert len(list(store.rows("population", [runs[0].id]))) == 13 * 12
     store.close()
+
+
+def test_every_revision_downgrades_and_upgrades_again_without_losing_rows(tmp_path: Path) -> None:
+    copy = tmp_path / "old.db"
+    shutil.copy(FIXTURES / "rev0001.db", copy)
+    url = f"sqlite:///{copy}"
+    SqlStore(url).upgrade_schema()
+
+    def counts() -> tuple[object, ...]:
+        with sqlite3.connect(copy) as conn:
+            return tuple(
+                conn.execute(f"SELECT count(*) FROM {t}").fetchone()[0]
+                for t in ("genomes", "generations", "population", "fronts")
+            )
+
+    def ddl(table: str) -> str:
+        with sqlite3.connect(copy) as conn:
+            return str(
+                conn.execute("SELECT sql FROM sqlite_master WHERE name = ?", (table,)).fetchone()[0]
+            )
+
+    before = counts()
+    assert before[0] > 0 and "WITHOUT ROWID" not in ddl("genomes")
+    engine = sa.create_engine(url)
+    for target in ("0001", "head"):
+        with engine.begin() as conn:
+            config = alembic_config(conn)
+            if target == "head":
+                command.upgrade(config, target)
+            else:
+                command.downgrade(config, target)
+        assert counts() == before
+        assert ("WITHOUT ROWID" in ddl("genomes")) == (target == "0001")
+    engine.dispose()

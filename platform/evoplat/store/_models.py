@@ -81,7 +81,6 @@ class Run(Base):
 
 class Genome(Base):
     __tablename__ = "genomes"
-    __table_args__ = {"sqlite_with_rowid": False}  # noqa: RUF012 - SQLAlchemy reads it
 
     run_id: Mapped[int] = mapped_column(ForeignKey("runs.id"), primary_key=True)
     genome_id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=False)
@@ -100,7 +99,6 @@ class Generation(Base):
     migration) expand them into one row per member for SQL queries."""
 
     __tablename__ = "generations"
-    __table_args__ = {"sqlite_with_rowid": False}  # noqa: RUF012 - SQLAlchemy reads it
 
     run_id: Mapped[int] = mapped_column(ForeignKey("runs.id"), primary_key=True)
     generation: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=False)

@@ -174,7 +174,7 @@ class GrnFamily(Family[GrnGenome]):
     def q(self, genome: GrnGenome) -> float:
         """The genome's modularity (Louvain seeded from its bytes)."""
         return _modularity.modularity(
-            genome.values, genome.size, _modularity.seed_of(_genome.encode(genome))
+            genome.values, genome.size, _modularity.seed_of(bytes((genome.size,)) + genome.cells)
         )
 
     def summarize(

@@ -8,6 +8,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from evoplat.families import GenomeFormatError
 
 
@@ -44,22 +46,44 @@ class GrnGenome:
         return len(self.cells) - self.cells.count(0)
 
 
+# Two bits per weight, four weights per byte, the first in the low bits: 0 -> 00, 1 -> 01,
+# -1 -> 11 (the low bits of the signed byte 0xff). 10 never occurs.
+_CODE_OF_WEIGHT = bytes.maketrans(b"\xff", b"\x03")
+_FOUR_WEIGHTS = np.array(
+    [
+        int.from_bytes(bytes((0, 1, 0, 0xFF)[(b >> shift) & 3] for shift in (0, 2, 4, 6)), "little")
+        for b in range(256)
+    ],
+    dtype="<u4",
+)
+_BAD_BYTE = np.array(
+    [any((b >> shift) & 3 == 2 for shift in (0, 2, 4, 6)) for b in range(256)], dtype=bool
+)
+
+
 def encode(genome: GrnGenome) -> bytes:
-    """One byte for N, then the N² weights as signed bytes (0xff is -1)."""
-    return bytes((genome.size,)) + genome.cells
+    """One byte for N, then the N² weights row-major at two bits each (226 bytes for N = 30):
+    the stored form, a quarter of the in-memory one."""
+    n = genome.size
+    codes = genome.cells.translate(_CODE_OF_WEIGHT) + bytes(-(n * n) % 4)
+    x = np.frombuffer(codes, dtype="<u4")
+    packed = (x | x >> 6 | x >> 12 | x >> 18).astype(np.uint8)
+    return bytes((n,)) + bytes(packed.tobytes())
 
 
 def decode(data: bytes, size: int) -> GrnGenome:
     """The inverse of :func:`encode`; checks length and values."""
     n = size
-    if len(data) != 1 + n * n or data[0] != n:
+    length = 1 + -(-n * n // 4)
+    if len(data) != length or data[0] != n:
         raise GenomeFormatError(
-            f"grn genome bytes: expected {1 + n * n} bytes for N={n}, got {len(data)}"
+            f"grn genome bytes: expected {length} bytes for N={n}, got {len(data)}"
         )
-    cells = bytes(data[1:])
-    if cells.translate(None, b"\x00\x01\xff"):
+    packed = np.frombuffer(data, dtype=np.uint8, offset=1)
+    cells = _FOUR_WEIGHTS[packed].tobytes()
+    if _BAD_BYTE[packed].any() or cells[n * n :].count(0) != len(cells) - n * n:
         raise GenomeFormatError(f"grn genome bytes: weights out of range for N={n}")
-    return GrnGenome(cells)
+    return GrnGenome(cells[: n * n])
 
 
 def to_json(genome: GrnGenome) -> dict[str, Any]:

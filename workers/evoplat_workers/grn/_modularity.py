@@ -16,7 +16,8 @@ from collections.abc import Sequence
 
 
 def seed_of(data: bytes) -> int:
-    """The Louvain seed of a genome: a hash of its bytes."""
+    """The Louvain seed of a genome: a hash of N (one byte) and its weights as signed bytes,
+    which does not depend on how genomes are stored."""
     return int.from_bytes(hashlib.blake2b(data, digest_size=8).digest(), "big")
 
 

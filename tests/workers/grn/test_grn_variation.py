@@ -160,5 +160,12 @@ def test_codecs() -> None:
     assert to_json(GrnGenome.of((1, 0, -1, 1)))["matrix"] == [[1, 0], [-1, 1]]
     with pytest.raises(GenomeFormatError, match="2 rows of 2"):
         from_json({"matrix": [[1, 0]]}, 2)
-    with pytest.raises(GenomeFormatError, match="bytes"):
-        decode(b"\x02\x00", 2)
+    # Stored at two bits a weight: 1 + 225 bytes for N = 30.
+    assert len(encode(GrnGenome.of([-1, 1, 0] * 300))) == 226
+    assert encode(GrnGenome.of((1, 0, -1, 1))) == bytes((2, 0b01_11_00_01))
+    with pytest.raises(GenomeFormatError, match="expected 2 bytes"):
+        decode(b"\x02\x00\x00", 2)
+    with pytest.raises(GenomeFormatError, match="out of range"):
+        decode(bytes((2, 0b10)), 2)  # the unused code
+    with pytest.raises(GenomeFormatError, match="out of range"):
+        decode(bytes((3, 0, 0, 0b100)), 3)  # a weight beyond N^2 in the padding
