@@ -210,3 +210,38 @@ def test_resubmitting_the_same_job_continues_it(
     _, summary = run_job(sqlite_url, small_job, [f"execution.unit={unit}"])
     assert summary.finished == [] and summary.generations == 0
     assert dump(sqlite_url) == before
+
+
+@pytest.mark.parametrize("family", ["arrowbot", "grn"])
+@pytest.mark.parametrize("algorithm", ["stochastic-pareto", "age-pareto"])
+@pytest.mark.parametrize("rng", ["default", "evs-legacy"])
+def test_every_algorithm_runs_on_every_family(
+    tmp_path: Path, family: str, algorithm: str, rng: str
+) -> None:
+    job = write_job(
+        tmp_path,
+        f"""
+[experiment]
+name = "pair"
+rng = "{rng}"
+seeds = [11]
+generations = 6
+
+[family]
+name = "{family}"
+
+[algorithm]
+name = "{algorithm}"
+population = 12
+""",
+    )
+    url = f"sqlite:///{tmp_path / 'pair.db'}"
+    _exp, summary = run_job(url, job)
+    assert len(summary.finished) == 1
+    store = open_store(url)
+    try:
+        rows = list(store.rows("generations", [summary.finished[0]]))
+        assert [int(r[1]) for r in rows] == list(range(7))  # type: ignore[call-overload]
+        assert all(int(r[2]) == 12 for r in rows)  # type: ignore[call-overload]
+    finally:
+        store.close()

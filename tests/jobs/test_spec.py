@@ -54,6 +54,7 @@ def test_the_documented_shape_works() -> None:
         "p_cc": 1.0,
         "objectives": ["error", "connections"],
         "tie_break": "id",
+        "population_order": "children-first",
     }
     assert len({r.seed for r in runs}) == 8
 

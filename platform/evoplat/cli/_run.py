@@ -120,14 +120,19 @@ def _drive(
     return summary
 
 
+def _plural(count: int, noun: str) -> str:
+    return f"{count} {noun}" if count == 1 else f"{count} {noun}s"
+
+
 def _report(
     summary: WorkSummary, store: SqlStore, db: str | None, experiment: ExperimentRecord | None
 ) -> None:
     if summary.generations or summary.finished:
         rate = summary.genomes / summary.seconds if summary.seconds > 0 else 0.0
         out.print(
-            f"worked {len(summary.finished)} runs to the end in {summary.seconds:.1f} s: "
-            f"{summary.generations} generations, {summary.genomes} genomes recorded "
+            f"worked {_plural(len(summary.finished), 'run')} to the end in "
+            f"{summary.seconds:.1f} s: {summary.generations} generations, {summary.genomes} "
+            "genomes recorded "
             f"({rate:,.0f} genomes/s)",
             markup=False,
         )
