@@ -103,22 +103,9 @@ def job_document(
         if key in indiv and int(indiv[key]) != value:
             raise InputError(f"{where} {key}: expected {value} (sensors on segments 0..N)")
     ewhere = f"{ini_path}: [evolParams]"
-    initial = _get(evol, "initialPopulationType", ewhere)
-    if initial not in INITIAL:
-        raise InputError(f"{ewhere} initialPopulationType = {initial}: expected random or sparse")
-    if "noiseAmplitude" in evol:
-        raise InputError(f"{ewhere} noiseAmplitude: noisy evaluations are not replayed")
-    run_seed = _seed(log, evol, seed, ini_path)
-    generations = int(_get(evol, "genStopAfter", ewhere))
-    last_logged = max(line.generation for line in log.lines)
+    initial = _initial(evol, ini_path)
     return {
-        "experiment": {
-            "name": f"reproduce-{run_seed}",
-            "description": f"Replay of {log.path} with {ini_path}",
-            "rng": "evs-legacy",
-            "seeds": [run_seed],
-            "generations": min(generations, last_logged),
-        },
+        "experiment": _experiment(log, evol, seed, ini_path),
         "family": {
             "name": "arrowbot",
             "segments": n,
@@ -137,13 +124,34 @@ def job_document(
     }
 
 
-def _seed(log: BestLog, evol: dict[str, str], seed: int | None, ini_path: str) -> int:
+def _experiment(
+    log: BestLog, evol: dict[str, str], seed: int | None, ini_path: str
+) -> dict[str, Any]:
+    """The replay's [experiment]: one legacy run, as far as the log goes."""
     run_seed = seed if seed is not None else log.seed
     if run_seed is None and "randomSeed" in evol:
         run_seed = int(evol["randomSeed"])
     if run_seed is None:
         raise InputError(f"{ini_path}: no randomSeed (give it with --seed)")
-    return run_seed
+    generations = int(_get(evol, "genStopAfter", f"{ini_path}: [evolParams]"))
+    return {
+        "name": f"reproduce-{run_seed}",
+        "description": f"Replay of {log.path} with {ini_path}",
+        "rng": "evs-legacy",
+        "seeds": [run_seed],
+        "generations": min(generations, max(line.generation for line in log.lines)),
+    }
+
+
+def _initial(evol: dict[str, str], ini_path: str) -> str:
+    """initialPopulationType, checked, after refusing noisy runs."""
+    ewhere = f"{ini_path}: [evolParams]"
+    if "noiseAmplitude" in evol:
+        raise InputError(f"{ewhere} noiseAmplitude: noisy evaluations are not replayed")
+    initial = _get(evol, "initialPopulationType", ewhere)
+    if initial not in ("random", "sparse"):
+        raise InputError(f"{ewhere} initialPopulationType = {initial}: expected random or sparse")
+    return initial
 
 
 def _grn_job(
@@ -158,12 +166,7 @@ def _grn_job(
     if n * n != length:
         raise InputError(f"{where} length = {length}: expected N^2 weights")
     ewhere = f"{ini_path}: [evolParams]"
-    initial = _get(evol, "initialPopulationType", ewhere)
-    if initial not in ("random", "sparse"):
-        raise InputError(f"{ewhere} initialPopulationType = {initial}: expected random or sparse")
-    if "noiseAmplitude" in evol:
-        raise InputError(f"{ewhere} noiseAmplitude: noisy evaluations are not replayed")
-    run_seed = _seed(log, evol, seed, ini_path)
+    initial = _initial(evol, ini_path)
     algorithm: dict[str, Any] = {
         "name": GRN_EVOLVERS[evolver],
         "population": int(_get(evol, "populationSize", ewhere)),
@@ -174,15 +177,8 @@ def _grn_job(
         )
     elif evolver == "cluneSimplified":
         algorithm.update(p_cc=1.0, tie_break="none")
-    generations = int(_get(evol, "genStopAfter", ewhere))
     return {
-        "experiment": {
-            "name": f"reproduce-{run_seed}",
-            "description": f"Replay of {log.path} with {ini_path}",
-            "rng": "evs-legacy",
-            "seeds": [run_seed],
-            "generations": min(generations, max(line.generation for line in log.lines)),
-        },
+        "experiment": _experiment(log, evol, seed, ini_path),
         "family": {
             "name": "grn",
             "size": n,
