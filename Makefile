@@ -38,6 +38,8 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/store_rows.py
 	$(BIN)/python benchmarks/platform_overhead.py
 	$(BIN)/python benchmarks/time_to_result.py
+	$(BIN)/python benchmarks/grn_eval.py
+	$(BIN)/python benchmarks/grn_experiment.py
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

@@ -77,8 +77,9 @@ def main() -> None:
         params = FAMILY.resolve({"size": n, "modularity": "best"})
         got = FAMILY.evaluate_batch(base, params)["fitness"]
         assert all(baseline_fitness(g, n) == f for g, f in zip(base, got, strict=True))
-        t_base = best_of(1, lambda b=base: [baseline_fitness(g, n) for g in b]) / len(base)
-        t_batch = best_of(3, lambda s=sample: FAMILY.evaluate_batch(s, params)) / len(sample)
+        # Best of several: this machine's timings vary by 10-30% from one call to the next.
+        t_base = best_of(3, lambda b=base: [baseline_fitness(g, n) for g in b]) / len(base)
+        t_batch = best_of(7, lambda s=sample: FAMILY.evaluate_batch(s, params)) / len(sample)
         t_q = best_of(1, lambda s=sample[:300]: [FAMILY.q(g) for g in s]) / 300
         print(
             f"{n:>3} {len(genomes):>8} {1 / t_base:>11,.0f} {1 / t_batch:>10,.0f} "

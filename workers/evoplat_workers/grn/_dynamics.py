@@ -74,8 +74,10 @@ def attractor_distances(
     return distances
 
 
-_CHECKS = frozenset((1, 2, 3, 4, 6, 8, 11, 14, 17))
-"""Steps after which finished genomes leave the working set (most converge early)."""
+_CHECKS = frozenset((2, 4, 7))
+"""Steps after which finished genomes leave the working set. Most genomes that converge do so
+within a few steps, and a check costs about as much as a step, so there are few of them
+(benchmarks/grn_eval.py: 2, 4, 7 ran about 1.5x faster than checking at nine steps)."""
 
 
 def fitness_of_distances(distances: np.ndarray, n: int) -> np.ndarray:
