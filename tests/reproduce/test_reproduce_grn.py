@@ -63,6 +63,9 @@ def test_a_population_in_another_order_is_a_difference(tmp_path: Path) -> None:
     assert code == 1
     difference = json.loads(text)["first_difference"]
     assert (difference["generation"], difference["what"]) == (10, "population")
+    # Only the first member that differs is reported: the first line swapped.
+    assert difference["member"] == 1 and difference["members"] == [20, 20]
+    assert len(difference["original"]) == len(difference["replay"]) == 1
 
 
 def test_a_different_connection_cost_probability_is_caught(tmp_path: Path) -> None:
@@ -91,3 +94,14 @@ def test_a_length_that_is_not_a_square_is_one_line(tmp_path: Path) -> None:
     ini.write_text(ini.read_text().replace("length = 36", "length = 35"))
     code, text = _reproduce(tmp_path, log, ini)
     assert code == 2 and "length = 35: expected N^2 weights" in text
+
+
+def test_a_second_replay_with_other_settings_needs_another_name(tmp_path: Path) -> None:
+    log, ini = emulate(tmp_path, seed=13, generations=5)
+    assert _reproduce(tmp_path, log, ini, "--quiet")[0] == 0
+    code, text = _reproduce(tmp_path, log, ini, "--quiet", "--set", "family.score_format=12g")
+    assert code == 2 and "--name" in text
+    code, text = _reproduce(
+        tmp_path, log, ini, "--quiet", "--set", "family.score_format=12g", "--name", "twelve"
+    )
+    assert code == 0 and 'experiment "twelve"' in text, text

@@ -5,6 +5,7 @@ from __future__ import annotations
 import functools
 import json
 import logging
+import math
 import signal
 import sys
 from collections.abc import Callable, Iterator
@@ -94,8 +95,33 @@ def db_hint(store: SqlStore, db: str | None) -> str:
     return f" --db '{store.url}'" if db else ""
 
 
+NameOption = Annotated[
+    str | None,
+    typer.Option(
+        "--name", help="Use this experiment name instead of the job file's.", show_default=False
+    ),
+]
+
+
+def strict_json(value: Any) -> Any:
+    """``value`` with every NaN or infinity replaced by ``None``, so that the JSON printed is
+    strict (a metric not computed, such as GRN's ``q`` under ``modularity = "best"``, is NaN)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: strict_json(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [strict_json(v) for v in value]
+    return value
+
+
 def print_json(value: Any) -> None:
-    sys.stdout.write(json.dumps(value, indent=2, allow_nan=True, default=str) + "\n")
+    sys.stdout.write(json.dumps(strict_json(value), indent=2, default=str) + "\n")
+
+
+def plural(count: int, noun: str) -> str:
+    """``1 run``, ``2 runs``."""
+    return f"{count} {noun}" if count == 1 else f"{count} {noun}s"
 
 
 def configure_logging(verbose: int) -> None:

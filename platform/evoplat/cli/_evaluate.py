@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 
-from evoplat.cli._common import cli_errors, fail
+from evoplat.cli._common import cli_errors, fail, strict_json
 from evoplat.errors import GenomeFormatError, ParamError
 from evoplat.families import evaluate as evaluate_genomes
 from evoplat.families import load_family
@@ -60,5 +60,5 @@ def evaluate(
             raise fail(f"stdin line {number}: {exc}") from None
     for start in range(0, len(genomes), _BATCH):
         for metrics in evaluate_genomes(family, genomes[start : start + _BATCH], params):
-            sys.stdout.write(json.dumps(metrics) + "\n")
+            sys.stdout.write(json.dumps(strict_json(metrics)) + "\n")
     sys.stdout.flush()

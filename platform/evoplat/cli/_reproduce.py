@@ -10,6 +10,7 @@ import typer
 from evoplat.cli._common import (
     DbOption,
     JsonOption,
+    NameOption,
     QuietOption,
     cli_errors,
     open_db,
@@ -70,11 +71,13 @@ def reproduce(
         Path | None,
         typer.Option(
             "--populations",
-            help="Folder with the server's population_gen<G>.log files (default: the log's "
-            "folder, if it has any); their sorted populations are compared member by member.",
+            help="Folder with the server's population[<seed>]_gen<G>.log files (default: the "
+            "log's folder, if it has any); their sorted populations are compared member by "
+            "member.",
             show_default=False,
         ),
     ] = None,
+    name: NameOption = None,
     json_: JsonOption = False,
     quiet: QuietOption = False,
 ) -> None:
@@ -95,6 +98,8 @@ def reproduce(
     document = job_document(ini, log, str(ini_file), seed)
     source = f"{ini_file} (replay job)"
     spec = validate_document(apply_overrides(document, set_ or [], source), source)
+    if name:
+        spec = spec.renamed(name)
     store = open_db(db)
     try:
         experiment, _ = submit(store, spec)
@@ -126,6 +131,8 @@ def reproduce(
                     "what": difference.what,
                     "original": [g.__dict__ for g in difference.original],
                     "replay": [g.__dict__ for g in difference.replay],
+                    "member": difference.member,
+                    "members": list(difference.members) if difference.members else None,
                 },
             }
         )

@@ -12,6 +12,7 @@ from evoplat.cli._common import (
     DbOption,
     InlineOption,
     LeaseOption,
+    NameOption,
     QuietOption,
     RayAddressOption,
     WorkersOption,
@@ -21,6 +22,7 @@ from evoplat.cli._common import (
     fail,
     open_db,
     out,
+    plural,
     stop_on_signals,
 )
 from evoplat.cli._progress import DriverProgress
@@ -40,12 +42,6 @@ SetOption = Annotated[
         "--set",
         help="Override a job-file key, e.g. --set family.segments=5 (repeatable).",
         show_default=False,
-    ),
-]
-NameOption = Annotated[
-    str | None,
-    typer.Option(
-        "--name", help="Use this experiment name instead of the job file's.", show_default=False
     ),
 ]
 
@@ -120,17 +116,13 @@ def _drive(
     return summary
 
 
-def _plural(count: int, noun: str) -> str:
-    return f"{count} {noun}" if count == 1 else f"{count} {noun}s"
-
-
 def _report(
     summary: WorkSummary, store: SqlStore, db: str | None, experiment: ExperimentRecord | None
 ) -> None:
     if summary.generations or summary.finished:
         rate = summary.genomes / summary.seconds if summary.seconds > 0 else 0.0
         out.print(
-            f"worked {_plural(len(summary.finished), 'run')} to the end in "
+            f"worked {plural(len(summary.finished), 'run')} to the end in "
             f"{summary.seconds:.1f} s: {summary.generations} generations, {summary.genomes} "
             "genomes recorded "
             f"({rate:,.0f} genomes/s)",
@@ -204,7 +196,7 @@ def run(
         verb = "created" if created else "continuing"
         out.print(
             f'{verb} experiment "{experiment.name}" (id {experiment.id}): '
-            f"{sum(counts.values())} runs in {store.url}",
+            f"{plural(sum(counts.values()), 'run')} in {store.url}",
             markup=False,
         )
         summary = _drive(
@@ -251,7 +243,8 @@ def submit_cmd(
         if created:
             out.print(
                 f'queued experiment "{experiment.name}" (id {experiment.id}): '
-                f"{sum(counts.values())} runs in {store.url}; work on them with: evoplat work"
+                f"{plural(sum(counts.values()), 'run')} in {store.url}; work on them with: "
+                "evoplat work"
                 f"{db_hint(store, db)}",
                 markup=False,
             )

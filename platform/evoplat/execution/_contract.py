@@ -55,7 +55,7 @@ class Executor(ABC):
 
     @property
     def description(self) -> str:
-        return f"{type(self).__name__} with {self.workers} workers"
+        return f"{type(self).__name__} with {self.workers} worker{'' if self.workers == 1 else 's'}"
 
     @abstractmethod
     def submit(self, ticket: Ticket) -> Ticket:

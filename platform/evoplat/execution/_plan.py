@@ -48,7 +48,7 @@ class Plan:
         if self.unit == "segment":
             return (
                 f"segments of {self.generations_per_task} generations x {self.runs_per_task} "
-                f"runs per task ({cost})"
+                f"run{'' if self.runs_per_task == 1 else 's'} per task ({cost})"
             )
         return f"chunks of {self.chunk} evaluations per task ({cost})"
 

@@ -106,7 +106,7 @@ class RayExecutor(Executor):
     @property
     def description(self) -> str:
         where = f"Ray cluster at {self._address}" if self._address else "local Ray"
-        return f"{where} with {self.workers} workers"
+        return f"{where} with {self.workers} worker{'' if self.workers == 1 else 's'}"
 
     def submit(self, ticket: Ticket) -> Ticket:
         self._refs[ticket.id] = _REMOTE[ticket.kind].remote(*ticket.args)

@@ -18,6 +18,11 @@ class Difference:
     what: str
     original: tuple[LoggedGenome, ...]
     replay: tuple[LoggedGenome, ...]
+    member: int | None = None
+    """For a front or population: the first member (from 1) that differs; ``original`` and
+    ``replay`` then hold that member only."""
+    members: tuple[int, int] | None = None
+    """For a front or population: how many members the original and the replay have."""
 
     def describe(self) -> str:
         def text(gs: tuple[LoggedGenome, ...]) -> str:
@@ -27,8 +32,13 @@ class Difference:
                 f"score {g.score} id {g.local_id} genome {' '.join(map(str, g.values))}" for g in gs
             )
 
+        what = self.what
+        if self.member is not None and self.members is not None:
+            theirs, ours = self.members
+            sizes = f"{theirs} members" if theirs == ours else f"{theirs} members against {ours}"
+            what = f"{what}, member {self.member}; {sizes}"
         return (
-            f"generation {self.generation} differs ({self.what}): the original has "
+            f"generation {self.generation} differs ({what}): the original has "
             f"{text(self.original)} - evoplat has {text(self.replay)}"
         )
 
@@ -118,5 +128,19 @@ def compare_run(
             theirs = logs[generation]
             mine_members = replay.logged(generation, recorded[table].get(generation, []))
             if [_key(g) for g in mine_members] != [_key(g) for g in theirs]:
-                return Difference(generation, what, theirs, mine_members)
+                first = next(
+                    i
+                    for i in range(max(len(theirs), len(mine_members)))
+                    if i >= len(theirs)
+                    or i >= len(mine_members)
+                    or _key(theirs[i]) != _key(mine_members[i])
+                )
+                return Difference(
+                    generation,
+                    what,
+                    theirs[first : first + 1],
+                    mine_members[first : first + 1],
+                    member=first + 1,
+                    members=(len(theirs), len(mine_members)),
+                )
     return None

@@ -23,7 +23,9 @@ def seed_of(data: bytes) -> int:
 
 def modularity(values: Sequence[int], n: int, seed: int) -> float:
     """Q of the best partition Louvain finds (0 for a network without connections)."""
-    return louvain(values, n, seed)[0]
+    q = louvain(values, n, seed)[0]
+    # One community of everything is exactly 0; summing its terms leaves a rounding residue.
+    return 0.0 if abs(q) < 1e-12 else q
 
 
 def louvain(values: Sequence[int], n: int, seed: int) -> tuple[float, list[int]]:
