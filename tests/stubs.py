@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
 from typing import Any, ClassVar
 
@@ -18,6 +19,7 @@ class CountingFamily(Family[tuple[int, int]]):
         ParamSpec("target", "int", 7, "the best a"),
         ParamSpec("fail_on", "int", -1, "evaluation raises for genomes with this a"),
         ParamSpec("fail_always", "bool", False, "evaluation always raises"),
+        ParamSpec("fail_mutate_on", "int", -(10**9), "mutation raises for parents with this a"),
     )
     metrics: ClassVar[tuple[MetricSpec, ...]] = (
         MetricSpec("error", "min", "distance", selection_format="%.10e"),
@@ -48,6 +50,8 @@ class CountingFamily(Family[tuple[int, int]]):
     def mutate(
         self, genome: tuple[int, int], rng: RandomStream, params: Params
     ) -> tuple[tuple[int, int], str]:
+        if genome[0] == params["fail_mutate_on"]:
+            raise RuntimeError(f"cannot mutate a = {genome[0]}")
         if rng.random() < 0.5:
             return (genome[0] + rng.below(3) - 1, genome[1]), "step-a"
         return (genome[0], max(0, genome[1] + rng.below(3) - 1)), "step-b"
@@ -57,10 +61,27 @@ class CountingFamily(Family[tuple[int, int]]):
     ) -> dict[str, np.ndarray]:
         if params["fail_always"] or any(g[0] == params["fail_on"] for g in genomes):
             raise ValueError(f"cannot evaluate a = {params['fail_on']}")
+        _flaky(genomes)
         a = np.array([g[0] for g in genomes], dtype=float)
         b = np.array([g[1] for g in genomes], dtype=float)
         error = np.abs(a - params["target"]) + b / 10
         return {"error": error, "connections": b, "score": -error}
+
+
+FLAKY = "EVOPLAT_STUB_FLAKY"
+"""``A:N``: evaluating a genome with a = A raises the first N times in each process (a
+transient failure, set in the environment so that the job and its seeds stay the same)."""
+_flaky_raised: dict[int, int] = {}
+
+
+def _flaky(genomes: Sequence[tuple[int, int]]) -> None:
+    setting = os.environ.get(FLAKY)
+    if not setting:
+        return
+    a, times = (int(x) for x in setting.split(":"))
+    if any(g[0] == a for g in genomes) and _flaky_raised.get(a, 0) < times:
+        _flaky_raised[a] = _flaky_raised.get(a, 0) + 1
+        raise OSError(f"transient failure evaluating a = {a}")
 
 
 family = CountingFamily()

@@ -107,6 +107,8 @@ class GenerationRecord:
         best_genome_id: the generation's best genome.
         summary: per-generation numbers (``best_error``, ``mu_l1``, ...).
         checkpoint: the algorithm's state after this generation.
+        failures: the failed evaluation attempts of this generation's genomes (recorded in
+            the same transaction).
     """
 
     run_id: int
@@ -117,6 +119,7 @@ class GenerationRecord:
     best_genome_id: int
     summary: dict[str, float]
     checkpoint: dict[str, Any]
+    failures: tuple[FailureRecord, ...] = ()
 
     @classmethod
     def of(

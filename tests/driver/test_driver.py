@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -16,6 +17,7 @@ from evoplat.jobs import load_job
 from evoplat.records import GenerationRecord, RunRecord
 from evoplat.store import SqlStore, open_store
 
+import stubs
 from conftest import write_job
 from dbdump import assert_same_results, dump
 
@@ -147,38 +149,132 @@ def test_stop_then_resume_equals_an_uninterrupted_run(tmp_path: Path, small_job:
     assert_same_results(straight, broken)
 
 
-def test_an_evaluation_that_keeps_failing_fails_its_run(sqlite_url: str, tmp_path: Path) -> None:
+FAILING_JOB = """
+[experiment]
+name = "failing"
+seeds = [4, 5]
+generations = 8
+[family]
+name = "stubs:family"
+fail_on = 3
+[algorithm]
+name = "stochastic-pareto"
+population = 12
+[execution]
+unit = "{unit}"
+max_attempts = 2
+"""
+
+
+@pytest.mark.parametrize("unit", ["generation", "segment"])
+def test_a_genome_whose_evaluation_raises_gets_the_worst_values_and_the_run_goes_on(
+    sqlite_url: str, tmp_path: Path, unit: str
+) -> None:
+    job = write_job(tmp_path, FAILING_JOB.format(unit=unit))
+    store = open_store(sqlite_url)
+    try:
+        exp, _ = submit(store, load_job(job))
+        summary = Driver(store, InlineExecutor()).work(experiment_id=exp.id)
+        assert summary.failed == [] and len(summary.finished) == 2
+        failures = [f for r in store.runs(exp.id) for f in store.rows("failures", [r.id])]
+        assert failures, "the job makes genomes with a = 3"
+        by_genome: dict[tuple[object, object], list[object]] = {}
+        for run_id, generation, genome_id, attempt, worker, error, _at in failures:
+            assert generation is not None and worker and attempt is not None
+            if genome_id is None:  # the joint batch, before its genomes were tried alone
+                assert str(error).startswith("ValueError: cannot evaluate a = 3 (a batch of ")
+                continue
+            assert error == "ValueError: cannot evaluate a = 3"
+            by_genome.setdefault((run_id, genome_id), []).append(attempt)
+        # Every bad genome was tried max_attempts times, alone, and counted once.
+        assert all(attempts == [1, 2] for attempts in by_genome.values())
+        for (run_id, genome_id), _ in by_genome.items():
+            (genome,) = store.genomes(int(run_id), [int(genome_id)])  # type: ignore[call-overload]
+            assert genome.metrics == {
+                "error": math.inf,
+                "connections": math.inf,
+                "score": -math.inf,
+            }
+            assert genome.data.startswith(b"3,")
+        # The others were evaluated as if nothing had happened: a = 3 never enters a front.
+        for run in store.runs(exp.id):
+            fronts = {int(r[4]) for r in store.rows("fronts", [run.id])}  # type: ignore[call-overload]
+            bad = {int(g) for (r, g) in by_genome if r == run.id}  # type: ignore[call-overload]
+            assert not fronts & bad
+    finally:
+        store.close()
+
+
+STUB_JOB = """
+[experiment]
+name = "stub"
+seeds = [4, 5]
+generations = 20
+[family]
+name = "stubs:family"
+[algorithm]
+name = "stochastic-pareto"
+population = 12
+"""
+
+
+def test_a_transient_evaluation_failure_changes_nothing_but_is_recorded(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    job = write_job(tmp_path, STUB_JOB)
+    # No memo (the reference run would fill it) and no cost probe (it would meet the failure).
+    overrides = ["execution.cache=false", "execution.unit=segment"]
+    reference = f"sqlite:///{tmp_path / 'reference.db'}"
+    run_job(reference, job, overrides)
+    monkeypatch.setenv(stubs.FLAKY, "8:1")
+    flaky = f"sqlite:///{tmp_path / 'flaky.db'}"
+    _exp, summary = run_job(flaky, job, overrides)
+    assert summary.failed == []
+    assert_same_results(reference, flaky)
+    store = open_store(flaky)
+    try:
+        failures = [f for r in store.runs() for f in store.rows("failures", [r.id])]
+        # The batch raised once; tried alone, every genome was fine.
+        assert len(failures) == 1 and failures[0][3] == 1 and failures[0][2] is None
+        assert "OSError: transient failure evaluating a = 8 (a batch of" in failures[0][5]
+    finally:
+        store.close()
+
+
+def test_work_that_keeps_raising_fails_its_run_and_only_its_run(
+    sqlite_url: str, tmp_path: Path
+) -> None:
     job = write_job(
         tmp_path,
         """
         [experiment]
-        name = "failing"
-        generations = 5
+        name = "broken"
+        seeds = [1, 2]
+        generations = 30
         [family]
         name = "stubs:family"
-        fail_on = 3
         [algorithm]
         name = "stochastic-pareto"
         population = 6
         [sweep]
-        "family.fail_always" = [false, true]
+        "family.fail_mutate_on" = [-1000, 7]
         [execution]
-        unit = "generation"
         max_attempts = 2
     """,
     )
     store = open_store(sqlite_url)
-    exp, _ = submit(store, load_job(job))
-    summary = Driver(store, InlineExecutor()).work(experiment_id=exp.id)
-    runs = {r.point["family.fail_always"]: r for r in store.runs(exp.id)}
-    failed = runs[True]
-    assert failed.status == "failed" and "cannot evaluate a = 3" in (failed.error or "")
-    assert runs[False].status in ("finished", "failed")
-    assert summary.failed == [failed.id]
-    failures = list(store.rows("failures", [failed.id]))
-    assert [f[3] for f in failures] == [1, 2]  # one chunk per generation, tried twice
-    assert all("ValueError: cannot evaluate a = 3" in f[5] for f in failures)
-    store.close()
+    try:
+        exp, _ = submit(store, load_job(job))
+        summary = Driver(store, InlineExecutor()).work(experiment_id=exp.id)
+        runs = store.runs(exp.id)
+        fine = [r for r in runs if r.point["family.fail_mutate_on"] == -1000]
+        assert len(fine) == 2 and {r.status for r in fine} == {"finished"}
+        broken = [r for r in runs if r.point["family.fail_mutate_on"] == 7]
+        assert broken and all(r.status == "failed" for r in broken)
+        assert all("RuntimeError: cannot mutate a = 7" in (r.error or "") for r in broken)
+        assert sorted(summary.failed) == sorted(r.id for r in broken)
+    finally:
+        store.close()
 
 
 def test_a_dead_holder_is_recognised_and_its_runs_taken_over(

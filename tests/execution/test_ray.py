@@ -8,7 +8,7 @@ import pytest
 
 from evoplat.driver import Driver, submit
 from evoplat.errors import ClusterUnavailableError
-from evoplat.execution import InlineExecutor, ray_executor
+from evoplat.execution import InlineExecutor, ray_executor, worker_name
 from evoplat.jobs import load_job
 from evoplat.store import open_store
 
@@ -74,23 +74,62 @@ def test_a_grn_sweep_through_ray_records_what_inline_records(
     assert_same_results(reference, db_url)
 
 
-def test_failing_evaluations_on_ray_are_retried_recorded_and_fail_the_run(
+@pytest.mark.parametrize("unit", ["segment", "generation"])
+def test_a_genome_that_raises_on_ray_gets_the_worst_values_and_is_recorded(
+    ray_cluster: None, sqlite_url: str, tmp_path: Path, unit: str
+) -> None:
+    job = write_job(
+        tmp_path,
+        f"""
+        [experiment]
+        name = "failing"
+        seeds = [4]
+        generations = 8
+        [family]
+        name = "stubs:family"
+        fail_on = 3
+        [algorithm]
+        name = "stochastic-pareto"
+        population = 12
+        [execution]
+        unit = "{unit}"
+        max_attempts = 2
+    """,
+    )
+    reference = f"sqlite:///{tmp_path / 'inline.db'}"
+    work(reference, job, InlineExecutor(), [])
+    executor = ray_executor()
+    work(sqlite_url, job, executor, [])
+    executor.close()
+    assert_same_results(reference, sqlite_url)
+    store = open_store(sqlite_url)
+    (run,) = store.runs()
+    failures = list(store.rows("failures", [run.id]))
+    store.close()
+    alone = [f for f in failures if f[2] is not None]
+    assert alone and {f[3] for f in alone} == {1, 2}
+    assert all(f[5] == "ValueError: cannot evaluate a = 3" for f in alone)
+    # The worker is the Ray worker process that tried: host:pid, not the driver.
+    assert all(f[4].rsplit(":", 1)[1].isdigit() and f[4] != worker_name() for f in failures)
+
+
+def test_work_that_keeps_raising_on_ray_fails_its_run(
     ray_cluster: None, sqlite_url: str, tmp_path: Path
 ) -> None:
     job = write_job(
         tmp_path,
         """
         [experiment]
-        name = "failing"
-        generations = 3
+        name = "broken"
+        seeds = [1]
+        generations = 30
         [family]
         name = "stubs:family"
-        fail_always = true
+        fail_mutate_on = 7
         [algorithm]
         name = "stochastic-pareto"
-        population = 4
+        population = 6
         [execution]
-        unit = "generation"
         max_attempts = 2
     """,
     )
@@ -101,10 +140,9 @@ def test_failing_evaluations_on_ray_are_retried_recorded_and_fail_the_run(
     executor.close()
     (run,) = store.runs(exp.id)
     assert run.status == "failed" and summary.failed == [run.id]
+    assert "RuntimeError: cannot mutate a = 7" in (run.error or "")
     failures = list(store.rows("failures", [run.id]))
-    assert {f[3] for f in failures} == {1, 2}
-    assert all("ValueError" in f[5] for f in failures)
-    assert all(f[4] != "unknown" for f in failures)
+    assert [f[3] for f in failures] == [1, 2]
     store.close()
 
 

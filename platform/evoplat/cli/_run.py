@@ -110,7 +110,8 @@ def _drive(
         raise typer.Exit(code)
     if summary.failed:
         err.print(
-            f"{len(summary.failed)} runs failed (see: evoplat status{db_hint(store, db)})",
+            f"{plural(len(summary.failed), 'run')} failed "
+            f"(see: evoplat status{db_hint(store, db)})",
             markup=False,
         )
     return summary

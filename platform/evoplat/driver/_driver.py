@@ -19,7 +19,7 @@ import math
 import threading
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
 
 from evoplat.algorithms import load_algorithm
@@ -29,6 +29,7 @@ from evoplat.errors import EvoplatError, LeaseLostError
 from evoplat.execution import (
     EvaluationResult,
     Executor,
+    GenomeFailure,
     Plan,
     RunProgram,
     SegmentResult,
@@ -102,8 +103,9 @@ class _Active:
     execution: dict[str, Any]
     program: RunProgram | None = None
     busy: bool = False
-    # generation unit: the chunks of the current generation
+    # generation unit: the chunks of the current generation, and their failed attempts
     chunks: dict[int, list[Any] | None] = field(default_factory=dict)
+    failures: list[GenomeFailure] = field(default_factory=list)
 
 
 @dataclass
@@ -122,6 +124,8 @@ DEFAULT_EXECUTION: dict[str, Any] = {
     "cache": True,
 }
 _RECLAIM_SECONDS = 5.0
+_SYSTEM_ATTEMPTS = 10
+"""Attempts of a work unit whose workers keep dying before its run fails."""
 
 
 class Driver:
@@ -369,14 +373,22 @@ class Driver:
         self._plans[key] = state
         return state
 
-    def _submit_segment(self, group: list[_Active], generations: int, attempt: int) -> None:
+    def _submit_segment(
+        self, group: list[_Active], generations: int, attempt: int, faults: int = 0
+    ) -> None:
         for a in group:
             a.busy = True
         ticket = Ticket(
             "advance",
-            ([a.snapshot for a in group], generations, bool(group[0].execution["cache"])),
+            (
+                [a.snapshot for a in group],
+                generations,
+                bool(group[0].execution["cache"]),
+                int(group[0].execution["max_attempts"]),
+            ),
             context=[a.run.id for a in group],
             attempt=attempt,
+            faults=faults,
         )
         self._tickets.append(self.executor.submit(ticket))
 
@@ -392,6 +404,7 @@ class Driver:
         data = program.asked_data()
         chunk = state.plan.chunk
         active.chunks = {}
+        active.failures = []
         active.busy = True
         for index, start in enumerate(range(0, len(data), chunk)):
             active.chunks[index] = None
@@ -402,6 +415,7 @@ class Driver:
                     state.params,
                     data[start : start + chunk],
                     bool(active.execution["cache"]),
+                    int(active.execution["max_attempts"]),
                 ),
                 context=(active.run.id, program.generation, index, start),
             )
@@ -464,11 +478,15 @@ class Driver:
                     self._finish(r.run_id, summary)
 
     def _chunk_done(self, ticket: Ticket, result: EvaluationResult, summary: WorkSummary) -> None:
-        run_id, generation, index, _start = ticket.context
+        run_id, generation, index, start = ticket.context
         active = self._active.get(run_id)
         if active is None or active.program is None or active.program.generation != generation:
             return
         active.chunks[index] = result.metrics
+        active.failures.extend(
+            f if f.position is None else replace(f, position=f.position + start)
+            for f in result.failures
+        )
         if any(v is None for v in active.chunks.values()):
             return
         metrics = [m for i in sorted(active.chunks) for m in (active.chunks[i] or [])]
@@ -477,8 +495,9 @@ class Driver:
     def _tell(self, active: _Active, metrics: list[Any], summary: WorkSummary) -> None:
         program = active.program
         assert program is not None
-        record = program.tell(metrics)
+        record = program.tell(metrics, active.failures)
         active.chunks = {}
+        active.failures = []
         if not self._record(active, record, summary):
             return
         active.busy = False
@@ -529,19 +548,27 @@ class Driver:
             return
         max_attempts = int(self._active[run_ids[0]].execution["max_attempts"])
         self.store.record_failures(failures)
-        log.warning("task failed (attempt %d of %d): %s", ticket.attempt, max_attempts, exc.error)
-        if ticket.attempt < max_attempts:
-            retry = Ticket(ticket.kind, ticket.args, ticket.context, ticket.attempt + 1)
+        faults = ticket.faults + (0 if exc.system else 1)
+        what = "a worker died" if exc.system else "the work raised"
+        log.warning("task failed (attempt %d, %s): %s", ticket.attempt, what, exc.error)
+        # A dead worker or node says nothing about the work: it is retried on another worker
+        # up to _SYSTEM_ATTEMPTS times; work that raises is retried up to max_attempts times.
+        if (exc.system and ticket.attempt < _SYSTEM_ATTEMPTS) or (
+            not exc.system and faults < max_attempts
+        ):
+            retry = Ticket(ticket.kind, ticket.args, ticket.context, ticket.attempt + 1, faults)
             self._tickets.append(self.executor.submit(retry))
             return
         if ticket.kind == "advance" and len(run_ids) > 1:
-            # Find the run at fault: retry each run alone.
+            # Find the run at fault: retry each run alone, with one attempt left.
             for r in run_ids:
                 active = self._active[r]
-                self._submit_segment([active], ticket.args[1], attempt=max_attempts)
+                self._submit_segment(
+                    [active], ticket.args[1], attempt=ticket.attempt + 1, faults=max_attempts - 1
+                )
             return
         for r in run_ids:
-            message = f"evaluation failed {max_attempts} times: {exc.error}"
+            message = f"evaluation failed {ticket.attempt} times: {exc.error}"
             self.store.fail_run(self.owner, r, message)
             self._active.pop(r, None)
             summary.failed.append(r)

@@ -7,6 +7,7 @@ on Ray (this package is the only one that imports ray, and only when a Ray execu
 from __future__ import annotations
 
 from evoplat.execution._contract import Executor, TaskFailed, TaskKind, Ticket
+from evoplat.execution._guard import GenomeFailure, worst_metrics
 from evoplat.execution._inline import InlineExecutor
 from evoplat.execution._plan import Plan, generations_for, make_plan
 from evoplat.execution._program import RunProgram, Snapshot
@@ -22,6 +23,7 @@ from evoplat.execution._work import (
 __all__ = [
     "EvaluationResult",
     "Executor",
+    "GenomeFailure",
     "InlineExecutor",
     "Plan",
     "RunProgram",
@@ -37,6 +39,7 @@ __all__ = [
     "probe_cost",
     "ray_executor",
     "worker_name",
+    "worst_metrics",
 ]
 
 

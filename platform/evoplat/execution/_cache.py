@@ -9,8 +9,10 @@ of the evaluation work. Worker processes stay warm between tasks, and so does th
 from __future__ import annotations
 
 from collections.abc import Callable, Hashable, Sequence
+from dataclasses import replace
 from typing import Any
 
+from evoplat.execution._guard import GenomeFailure
 from evoplat.families import Metrics
 
 MAX_ENTRIES = 250_000
@@ -31,10 +33,11 @@ class EvaluationCache:
         key: Hashable,
         data: Sequence[bytes],
         genomes: Sequence[Any],
-        run: Callable[[Sequence[Any]], list[Metrics]],
-    ) -> list[Metrics]:
+        run: Callable[[Sequence[Any]], tuple[list[Metrics], list[GenomeFailure]]],
+    ) -> tuple[list[Metrics], list[GenomeFailure]]:
         """Metrics for ``genomes`` (whose bytes are ``data``), running ``run`` on the misses
-        only (each distinct genome once)."""
+        only (each distinct genome once), and the failed attempts, their positions in
+        ``data``. A genome with a failed attempt is not remembered."""
         entries = self._entries
         out: list[Metrics | None] = [entries.get((key, blob)) for blob in data]
         missing: dict[bytes, list[int]] = {}
@@ -43,18 +46,26 @@ class EvaluationCache:
                 missing.setdefault(data[i], []).append(i)
         # A hit is a genome that is not simulated (seen before, or twice in this batch).
         self.hits += len(out) - len(missing)
+        failures: list[GenomeFailure] = []
         if missing:
             firsts = [positions[0] for positions in missing.values()]
-            fresh = run([genomes[i] for i in firsts])
+            fresh, failed = run([genomes[i] for i in firsts])
             self.misses += len(firsts)
-            for (blob, positions), metrics in zip(missing.items(), fresh, strict=True):
+            unsure = {f.position for f in failed if f.position is not None}
+            failures = [
+                f if f.position is None else replace(f, position=firsts[f.position]) for f in failed
+            ]
+            for index, ((blob, positions), metrics) in enumerate(
+                zip(missing.items(), fresh, strict=True)
+            ):
                 for i in positions:
                     out[i] = metrics
-                entries[(key, blob)] = metrics
+                if index not in unsure:
+                    entries[(key, blob)] = metrics
             if len(entries) > self.max_entries:
                 for old in list(entries)[: len(entries) // 2]:
                     del entries[old]
-        return out  # type: ignore[return-value]
+        return out, failures  # type: ignore[return-value]
 
     def clear(self) -> None:
         self._entries.clear()

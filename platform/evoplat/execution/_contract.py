@@ -26,6 +26,8 @@ class Ticket:
     args: tuple[Any, ...]
     context: Any = None
     attempt: int = 1
+    faults: int = 0
+    """Earlier attempts that failed because the work raised (not because a worker died)."""
     id: int = field(default_factory=lambda: next(_ids))
 
 

@@ -13,9 +13,11 @@ from dataclasses import dataclass
 from typing import Any
 
 from evoplat.algorithms import Algorithm, Individual, load_algorithm
+from evoplat.execution._guard import GenomeFailure
 from evoplat.families import Family, Metrics, load_family
 from evoplat.records import (
     Checkpoint,
+    FailureRecord,
     GenerationRecord,
     GenomeRecord,
     RunSetup,
@@ -112,9 +114,23 @@ class RunProgram:
             self._asked_data = [encode(ind.genome, p) for ind in self._asked]
         return self._asked_data
 
-    def tell(self, metrics: Sequence[Metrics]) -> GenerationRecord:
-        """Finish the generation with the metrics of the asked genomes (same order)."""
+    def tell(
+        self, metrics: Sequence[Metrics], failures: Sequence[GenomeFailure] = ()
+    ) -> GenerationRecord:
+        """Finish the generation with the metrics of the asked genomes (same order) and the
+        failed evaluation attempts among them (positions in the asked order)."""
         data = self.asked_data()
+        failed = tuple(
+            FailureRecord(
+                self.setup.run_id,
+                self._algorithm.generation,
+                None if f.position is None else self._asked[f.position].genome_id,
+                f.attempt,
+                f.worker,
+                f.error,
+            )
+            for f in failures
+        )
         outcome = self._algorithm.tell(metrics)
         rows = tuple(
             (
@@ -149,6 +165,7 @@ class RunProgram:
             best_genome_id=outcome.best_id,
             summary=outcome.summary,
             checkpoint=state,
+            failures=failed,
         )
 
     def snapshot(self) -> Snapshot:

@@ -4,7 +4,8 @@ Without an address it starts a local Ray with one worker per core; with ``--ray-
 joins an existing cluster (checked for an answer first, so a wrong address fails in seconds
 with one clear line). Work units are Ray tasks on warm worker processes (Ray reuses them, so
 per-process caches such as simulator clients survive between tasks). Ray itself retries tasks
-whose worker died; exceptions raised by the work come back as :class:`TaskFailed`.
+whose worker died is not retried by Ray: it comes back, like an exception raised by the work, as
+:class:`TaskFailed` (``system=True``), and the driver records and retries it.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
+import re
 import socket
 from collections.abc import Sequence
 from typing import Any
@@ -35,20 +37,22 @@ from ray.exceptions import (
 
 log = logging.getLogger(__name__)
 
-_SYSTEM_RETRIES = 3
+
+# Ray does not retry evaluation work itself: a task whose worker died comes back as a system
+# failure, which the driver records (which worker, what Ray said) and retries.
+@ray.remote(num_cpus=1, max_retries=0)
+def _evaluate(
+    family_ref: str, params: dict[str, Any], data: list[bytes], cache: bool, attempts: int
+) -> Any:
+    return _work.evaluate_genomes(family_ref, params, data, cache, attempts)
 
 
-@ray.remote(num_cpus=1, max_retries=_SYSTEM_RETRIES)
-def _evaluate(family_ref: str, params: dict[str, Any], data: list[bytes], cache: bool) -> Any:
-    return _work.evaluate_genomes(family_ref, params, data, cache)
+@ray.remote(num_cpus=1, max_retries=0)
+def _advance(snapshots: list[Any], generations: int, cache: bool, attempts: int) -> Any:
+    return _work.advance_runs(snapshots, generations, cache, attempts)
 
 
-@ray.remote(num_cpus=1, max_retries=_SYSTEM_RETRIES)
-def _advance(snapshots: list[Any], generations: int, cache: bool) -> Any:
-    return _work.advance_runs(snapshots, generations, cache)
-
-
-@ray.remote(num_cpus=1, max_retries=_SYSTEM_RETRIES)
+@ray.remote(num_cpus=1, max_retries=3)
 def _probe(family_ref: str, params: dict[str, Any], batch: int) -> float:
     return _work.probe_cost(family_ref, params, batch)
 
@@ -133,8 +137,8 @@ class RayExecutor(Executor):
             raise TaskFailed(_one_line(cause), worker) from None
         except (TaskCancelledError, GetTimeoutError) as exc:
             raise TaskFailed(_one_line(exc), system=True) from None
-        except RayError as exc:  # worker or node died after Ray's own retries
-            raise TaskFailed(_one_line(exc), system=True) from None
+        except RayError as exc:  # the worker or its node died
+            raise TaskFailed(_one_line(exc), _dead_worker(exc), system=True) from None
 
     def cancel(self, tickets: Sequence[Ticket]) -> None:
         for t in tickets:
@@ -209,6 +213,20 @@ def _check_reachable(address: str) -> None:
             f"no Ray cluster answers at {address} ({exc.strerror or exc}); start one with "
             "`ray start --head` or leave out --ray-address to use a local Ray"
         ) from None
+
+
+_WORKER_IP = re.compile(r"Worker IP address: (\S+?),")
+_WORKER_PID = re.compile(r"Worker PID: (\d+)")
+
+
+def _dead_worker(exc: BaseException) -> str:
+    """``ip:pid`` of the worker a Ray system error names, as far as it says."""
+    text = str(exc)
+    ip, pid = _WORKER_IP.search(text), _WORKER_PID.search(text)
+    if ip is None and pid is None:
+        # Ray's WorkerCrashedError does not say which worker it was.
+        return "a Ray worker that died"
+    return f"{ip.group(1) if ip else '?'}:{pid.group(1) if pid else '?'}"
 
 
 def _one_line(exc: BaseException) -> str:

@@ -12,12 +12,13 @@ from __future__ import annotations
 import os
 import socket
 import time
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
 from typing import Any
 
 from evoplat.algorithms import DefaultStream
 from evoplat.execution._cache import PROCESS_CACHE
+from evoplat.execution._guard import GenomeFailure, evaluate_guarded
 from evoplat.execution._program import RunProgram, Snapshot
 from evoplat.families import Family, Metrics, evaluate, load_family
 from evoplat.records import GenerationRecord
@@ -37,6 +38,8 @@ class EvaluationResult:
     worker: str
     evaluated: int = 0
     """How many of the genomes had to be simulated (the rest came from the memo)."""
+    failures: tuple[GenomeFailure, ...] = ()
+    """Failed evaluation attempts (positions in the chunk); see :mod:`._guard`."""
 
 
 @dataclass(frozen=True)
@@ -54,30 +57,33 @@ class SegmentResult:
 
 
 def evaluate_genomes(
-    family_ref: str, params: dict[str, Any], data: Sequence[bytes], cache: bool = True
+    family_ref: str,
+    params: dict[str, Any],
+    data: Sequence[bytes],
+    cache: bool = True,
+    attempts: int = 3,
 ) -> EvaluationResult:
     """Decode and evaluate genomes given as the family's bytes."""
     start = time.perf_counter()
     family = load_family(family_ref)
     genomes = [family.decode(blob, params) for blob in data]
-    if cache and family.cacheable:
-        before = PROCESS_CACHE.misses
-        key = (family_ref, family.evaluation_key(params))
-        metrics = PROCESS_CACHE.evaluate(key, data, genomes, _evaluator(family, params))
-        evaluated = PROCESS_CACHE.misses - before
-    else:
-        metrics, evaluated = evaluate(family, genomes, params), len(genomes)
-    return EvaluationResult(metrics, time.perf_counter() - start, worker_name(), evaluated)
+    key = (family_ref, family.evaluation_key(params))
+    metrics, failures, evaluated = _evaluate(family, key, params, data, genomes, cache, attempts)
+    return EvaluationResult(
+        metrics, time.perf_counter() - start, worker_name(), evaluated, tuple(failures)
+    )
 
 
 def advance_runs(
-    snapshots: Sequence[Snapshot], generations: int, cache: bool = True
+    snapshots: Sequence[Snapshot], generations: int, cache: bool = True, attempts: int = 3
 ) -> list[SegmentResult]:
     """Advance each run by up to ``generations`` generations.
 
     Runs whose evaluations agree (same family and evaluation parameters) are evaluated in one
     batch per generation, and genomes evaluated before (in this process) are not simulated
-    again; a genome's metrics never depend on its batch, so both change speed only.
+    again; a genome's metrics never depend on its batch, so both change speed only. A genome
+    whose evaluation raises is dealt with as :mod:`._guard` says; its failed attempts are
+    recorded with its generation.
     """
     start = time.perf_counter()
     made = evaluated = 0
@@ -95,21 +101,29 @@ def advance_runs(
             flat = [g for genomes in asked for g in genomes]
             head = group[0]
             made += len(flat)
-            if cache and head.family.cacheable:
-                data = [blob for p in group for blob in p.asked_data()]
-                before = PROCESS_CACHE.misses
-                metrics = PROCESS_CACHE.evaluate(
-                    head.evaluation_key, data, flat, _evaluator(head.family, head.family_params)
-                )
-                evaluated += PROCESS_CACHE.misses - before
-            else:
-                metrics = evaluate(head.family, flat, head.family_params)
-                evaluated += len(flat)
+            use_cache = cache and head.family.cacheable
+            data = [blob for p in group for blob in p.asked_data()] if use_cache else []
+            metrics, failures, simulated = _evaluate(
+                head.family,
+                head.evaluation_key,
+                head.family_params,
+                data,
+                flat,
+                use_cache,
+                attempts,
+            )
+            evaluated += simulated
             offset = 0
             for p, genomes in zip(group, asked, strict=True):
-                chunk = metrics[offset : offset + len(genomes)]
-                offset += len(genomes)
-                records[p.run_id].append(p.tell(chunk))
+                size = len(genomes)
+                # A failure of the joint batch is every run's; a genome's, its run's only.
+                mine = [
+                    f if f.position is None else replace(f, position=f.position - offset)
+                    for f in failures
+                    if f.position is None or offset <= f.position < offset + size
+                ]
+                records[p.run_id].append(p.tell(metrics[offset : offset + size], mine))
+                offset += size
     seconds = time.perf_counter() - start
     return [
         SegmentResult(p.run_id, records[p.run_id], p.snapshot(), seconds, made, evaluated)
@@ -117,13 +131,27 @@ def advance_runs(
     ]
 
 
-def _evaluator(
-    family: Family[Any], params: dict[str, Any]
-) -> Callable[[Sequence[Any]], list[Metrics]]:
-    def run(genomes: Sequence[Any]) -> list[Metrics]:
-        return evaluate(family, genomes, params)
+def _evaluate(
+    family: Family[Any],
+    key: tuple[Any, ...],
+    params: dict[str, Any],
+    data: Sequence[bytes],
+    genomes: Sequence[Any],
+    cache: bool,
+    attempts: int,
+) -> tuple[list[Metrics], list[GenomeFailure], int]:
+    """(metrics, failed attempts, genomes simulated), through this process's memo if asked."""
+    worker = worker_name()
 
-    return run
+    def run(batch: Sequence[Any]) -> tuple[list[Metrics], list[GenomeFailure]]:
+        return evaluate_guarded(family, batch, params, attempts, worker)
+
+    if cache and family.cacheable:
+        before = PROCESS_CACHE.misses
+        metrics, failures = PROCESS_CACHE.evaluate(key, data, genomes, run)
+        return metrics, failures, PROCESS_CACHE.misses - before
+    metrics, failures = run(genomes)
+    return metrics, failures, len(genomes)
 
 
 def probe_cost(family_ref: str, params: dict[str, Any], batch: int) -> float:

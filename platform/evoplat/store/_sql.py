@@ -459,6 +459,10 @@ class SqlStore(Store):
             now,
         )
         checkpoint_row = (run_id, g, dumps(record.checkpoint))
+        failure_rows = [
+            (f.run_id, f.generation, f.genome_id, f.attempt, f.worker, f.error, now)
+            for f in record.failures
+        ]
         advance = sql["advance_first" if g == 0 else "advance"]
         with self._hot_transaction() as cursor:
             if self.is_sqlite:
@@ -468,6 +472,7 @@ class SqlStore(Store):
                     self._insert_many(cursor, "genomes", genome_rows)
                     cursor.execute(sql["generation"], generation_row)
                     cursor.execute(sql["checkpoint"], checkpoint_row)
+                    self._insert_many(cursor, "failure", failure_rows)
             else:
                 # Postgres: every statement in one round trip (psycopg's pipeline mode); if the
                 # lease check matched no row, the transaction is rolled back below.
@@ -479,6 +484,7 @@ class SqlStore(Store):
                         self._insert_many(cursor, "genomes", genome_rows)
                         cursor.execute(sql["generation"], generation_row)
                         cursor.execute(sql["checkpoint"], checkpoint_row)
+                        self._insert_many(cursor, "failure", failure_rows)
                     updated = check.rowcount
                 except self._dbapi.Error:
                     # The inserts of a generation that is not ours to write fail too (e.g. a
@@ -818,6 +824,10 @@ def _hot_sql(p: str) -> dict[str, str]:
             "INSERT INTO generations (run_id, generation, population_size, front_size, "
             "children, best_genome_id, summary, population, front, recorded_at) VALUES "
             f"({p}, {p}, {p}, {p}, {p}, {p}, {p}, {p}, {p}, {p})"
+        ),
+        "failure": (
+            "INSERT INTO evaluation_failures (run_id, generation, genome_id, attempt, worker, "
+            f"error, created_at) VALUES ({p}, {p}, {p}, {p}, {p}, {p}, {p})"
         ),
         "checkpoint": (
             f"INSERT INTO checkpoints (run_id, generation, state) VALUES ({p}, {p}, {p}) "
