@@ -56,6 +56,7 @@ from evoplat.records import (
     dumps_numbers,
 )
 from evoplat.store._contract import Store, StoreReader, TableName
+from evoplat.store._faults import crash_point
 from evoplat.store._models import (
     CheckpointRow,
     EvaluationFailure,
@@ -473,6 +474,7 @@ class SqlStore(Store):
                     cursor.execute(sql["generation"], generation_row)
                     cursor.execute(sql["checkpoint"], checkpoint_row)
                     self._insert_many(cursor, "failure", failure_rows)
+                    crash_point("record")
             else:
                 # Postgres: every statement in one round trip (psycopg's pipeline mode); if the
                 # lease check matched no row, the transaction is rolled back below.
@@ -486,6 +488,7 @@ class SqlStore(Store):
                         cursor.execute(sql["checkpoint"], checkpoint_row)
                         self._insert_many(cursor, "failure", failure_rows)
                     updated = check.rowcount
+                    crash_point("record")
                 except self._dbapi.Error:
                     # The inserts of a generation that is not ours to write fail too (e.g. a
                     # duplicate): report the lease or sequence problem if that is what it was.

@@ -1,0 +1,185 @@
+"""Exact resume at any moment: a real `evoplat run` killed with SIGKILL at 23 points of a
+sweep - 14 inside a generation's write on SQLite and 3 on Postgres (after the generation's
+statements, before their commit), 6 at moments chosen by the clock - then resumed with
+`evoplat resume`. Every time, nothing is half-written after the kill, and the final database
+equals the uninterrupted run's."""
+
+from __future__ import annotations
+
+import os
+import signal
+import sqlite3
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+
+from evoplat.driver import Driver, submit
+from evoplat.execution import InlineExecutor
+from evoplat.jobs import load_job
+from evoplat.store import open_store
+from evoplat.store._faults import VARIABLE
+
+from conftest import write_job
+from dbdump import assert_same_results
+
+pytestmark = [pytest.mark.slow, pytest.mark.crash]
+
+JOB = """
+[experiment]
+name = "points"
+seed = 11
+generations = 250
+
+[family]
+name = "arrowbot"
+segments = 3
+
+[algorithm]
+name = "stochastic-pareto"
+population = 20
+p_cc = 0.5
+
+[sweep]
+"family.p_morphology" = [0.0, 0.2]
+"""
+WRITES = 2 * 251  # one generation write per generation per run
+
+# Writes spread over the sweep, the first and the last included.
+IN_WRITE = [1, 2, 17, 77, 120, 163, 251, 252, 290, 333, 420, 463, 501, 502]
+IN_WRITE_POSTGRES = [1, 200, 502]
+BY_CLOCK = [0.05, 0.2, 0.35, 0.5, 0.7, 0.9]
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory: pytest.TempPathFactory) -> str:
+    folder = tmp_path_factory.mktemp("points-reference")
+    url = f"sqlite:///{folder / 'reference.db'}"
+    store = open_store(url)
+    exp, _ = submit(store, load_job(write_job(folder, JOB)))
+    Driver(store, InlineExecutor()).work(experiment_id=exp.id)
+    store.close()
+    return url
+
+
+def recorded(db: Path) -> int:
+    """Generations recorded so far (read while the run writes: SQLite file, read-only)."""
+    if not db.exists():
+        return 0
+    try:
+        with sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=5) as conn:
+            return int(conn.execute("SELECT count(*) FROM generations").fetchone()[0])
+    except sqlite3.OperationalError:
+        return 0
+
+
+def count_generations(url: str) -> int:
+    store = open_store(url, initialize=False)
+    try:
+        return int(store.execute_raw_for_tests("SELECT count(*) FROM generations")[0][0])
+    finally:
+        store.close()
+
+
+def assert_nothing_half_written(url: str) -> None:
+    """Every recorded generation is whole: contiguous from 0 with its genomes, and the run's
+    generation and checkpoint are its last."""
+    store = open_store(url, initialize=False)
+    q = store.execute_raw_for_tests
+    try:
+        for run_id, generation in q("SELECT id, generation FROM runs"):
+            gens = [
+                g
+                for (g,) in q(
+                    f"SELECT generation FROM generations WHERE run_id = {int(run_id)} "
+                    "ORDER BY generation"
+                )
+            ]
+            assert gens == list(range(len(gens)))
+            assert generation == (gens[-1] if gens else None)
+            cp = q(f"SELECT generation FROM checkpoints WHERE run_id = {int(run_id)}")
+            assert (cp[0][0] if cp else None) == generation
+            (missing,) = q(
+                "SELECT count(*) FROM population p LEFT JOIN genomes g "
+                "ON g.run_id = p.run_id AND g.genome_id = p.genome_id "
+                f"WHERE p.run_id = {int(run_id)} AND g.genome_id IS NULL"
+            )[0]
+            assert missing == 0
+            (born,) = q(f"SELECT max(birth_generation) FROM genomes WHERE run_id = {int(run_id)}")[
+                0
+            ]
+            assert born == generation
+    finally:
+        store.close()
+
+
+def killed_in_write(job: Path, url: str, evoplat_bin: str, write: int) -> None:
+    env = {**os.environ, VARIABLE: f"record:{write}"}
+    run = subprocess.run(
+        [evoplat_bin, "run", str(job), "--db", url, "--inline", "--quiet"],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+    )
+    assert run.returncode == -signal.SIGKILL, run.stderr
+    # The write that was under way is not there; all before it are.
+    assert count_generations(url) == write - 1
+    assert_nothing_half_written(url)
+
+
+def resume(url: str, evoplat_bin: str) -> None:
+    done = subprocess.run(
+        [evoplat_bin, "resume", "--db", url, "--inline", "--quiet"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert done.returncode == 0, done.stderr
+
+
+@pytest.mark.parametrize("write", IN_WRITE)
+def test_killed_inside_a_generation_write(
+    reference: str, tmp_path: Path, evoplat_bin: str, write: int
+) -> None:
+    url = f"sqlite:///{tmp_path / 'crash.db'}"
+    killed_in_write(write_job(tmp_path, JOB), url, evoplat_bin, write)
+    resume(url, evoplat_bin)
+    assert count_generations(url) == WRITES
+    assert_same_results(reference, url)
+
+
+@pytest.mark.parametrize("write", IN_WRITE_POSTGRES)
+def test_killed_inside_a_generation_write_on_postgres(
+    reference: str, tmp_path: Path, evoplat_bin: str, postgres_url: str, write: int
+) -> None:
+    killed_in_write(write_job(tmp_path, JOB), postgres_url, evoplat_bin, write)
+    resume(postgres_url, evoplat_bin)
+    assert count_generations(postgres_url) == WRITES
+    assert_same_results(reference, postgres_url)
+
+
+@pytest.mark.parametrize("fraction", BY_CLOCK)
+def test_killed_at_a_moment_chosen_by_the_clock(
+    reference: str, tmp_path: Path, evoplat_bin: str, fraction: float
+) -> None:
+    job = write_job(tmp_path, JOB)
+    db = tmp_path / "crash.db"
+    proc = subprocess.Popen(
+        [evoplat_bin, "run", str(job), "--db", str(db), "--inline", "--quiet"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
+    deadline = time.monotonic() + 120
+    while recorded(db) < fraction * WRITES:
+        assert proc.poll() is None, proc.stderr.read().decode() if proc.stderr else ""
+        assert time.monotonic() < deadline
+        time.sleep(0.005)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert 0 < recorded(db) < WRITES
+    url = f"sqlite:///{db}"
+    assert_nothing_half_written(url)
+    resume(url, evoplat_bin)
+    assert_same_results(reference, url)
