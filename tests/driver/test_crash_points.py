@@ -30,7 +30,7 @@ JOB = """
 [experiment]
 name = "points"
 seed = 11
-generations = 250
+generations = 150
 
 [family]
 name = "arrowbot"
@@ -44,11 +44,11 @@ p_cc = 0.5
 [sweep]
 "family.p_morphology" = [0.0, 0.2]
 """
-WRITES = 2 * 251  # one generation write per generation per run
+WRITES = 2 * 151  # one generation write per generation per run
 
 # Writes spread over the sweep, the first and the last included.
-IN_WRITE = [1, 2, 17, 77, 120, 163, 251, 252, 290, 333, 420, 463, 501, 502]
-IN_WRITE_POSTGRES = [1, 200, 502]
+IN_WRITE = [1, 2, 17, 50, 77, 120, 151, 152, 180, 213, 250, 277, 301, 302]
+IN_WRITE_POSTGRES = [1, 151, 302]
 BY_CLOCK = [0.05, 0.2, 0.35, 0.5, 0.7, 0.9]
 
 

@@ -46,6 +46,18 @@ SetOption = Annotated[
 ]
 
 
+HoldOption = Annotated[
+    int | None,
+    typer.Option(
+        "--max-held",
+        min=1,
+        help="Hold at most this many runs at once (default: 128 per worker). Lower it when "
+        "several drivers share one queue, so that each takes a share.",
+        show_default=False,
+    ),
+]
+
+
 def _executor(inline: bool, ray_address: str | None, workers: int | None) -> Executor:
     if inline:
         if ray_address:
@@ -89,13 +101,20 @@ def _drive(
     statuses: tuple[str, ...],
     quiet: bool,
     lease_seconds: float,
+    max_held: int | None = None,
 ) -> WorkSummary:
     """Work the claimable runs on ``executor`` (``None``: there is nothing to do)."""
     if executor is None:
         return WorkSummary()
     try:
         progress = DriverProgress(enabled=not quiet)
-        driver = Driver(store, executor, lease_seconds=lease_seconds, progress=progress)
+        driver = Driver(
+            store,
+            executor,
+            lease_seconds=lease_seconds,
+            max_active=max_held,
+            progress=progress,
+        )
         with stop_on_signals(driver.stop) as received, progress:
             summary = driver.work(experiment_id=experiment_id, statuses=statuses)
     finally:
@@ -165,6 +184,7 @@ def run(
     inline: InlineOption = False,
     quiet: QuietOption = False,
     lease_seconds: LeaseOption = 60.0,
+    max_held: HoldOption = None,
 ) -> None:
     """Submit a job and work on its runs until they are done.
 
@@ -208,6 +228,7 @@ def run(
             statuses=statuses,
             quiet=quiet,
             lease_seconds=lease_seconds,
+            max_held=max_held,
         )
         if not created and not summary.finished and not summary.failed:
             counts = store.run_counts(experiment.id)
@@ -271,6 +292,7 @@ def work(
     inline: InlineOption = False,
     quiet: QuietOption = False,
     lease_seconds: LeaseOption = 60.0,
+    max_held: HoldOption = None,
 ) -> None:
     """Claim queued runs (and runs whose driver died) and work on them until none is left."""
     if inline and ray_address:
@@ -288,6 +310,7 @@ def work(
             statuses=statuses,
             quiet=quiet,
             lease_seconds=lease_seconds,
+            max_held=max_held,
         )
         _report(summary, store, db, exp)
         if summary.failed:
@@ -308,6 +331,7 @@ def resume(
     inline: InlineOption = False,
     quiet: QuietOption = False,
     lease_seconds: LeaseOption = 60.0,
+    max_held: HoldOption = None,
 ) -> None:
     """Continue every interrupted run from its last checkpoint.
 
@@ -329,6 +353,7 @@ def resume(
             statuses=statuses,
             quiet=quiet,
             lease_seconds=lease_seconds,
+            max_held=max_held,
         )
         if not summary.finished and not summary.failed and not summary.lost:
             live = [r for r in store.runs(exp.id if exp else None, ["running"])]

@@ -1,0 +1,163 @@
+"""Several `evoplat work` processes sharing one queue (Postgres: FOR UPDATE SKIP LOCKED;
+SQLite: one host, the write lock). Runs are spread over the drivers, a run is only ever written
+by the driver holding its lease, a killed driver's runs are taken over at once (same host), a
+hung driver's runs once its lease has expired - and the hung driver, woken up, writes nothing
+more to them. The final database equals an uninterrupted single-driver run."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+
+from evoplat.driver import Driver, submit
+from evoplat.execution import InlineExecutor
+from evoplat.jobs import load_job
+from evoplat.store import open_store
+
+from conftest import write_job
+from dbdump import assert_same_results
+
+pytestmark = [pytest.mark.slow, pytest.mark.crash]
+
+JOB = """
+[experiment]
+name = "queue"
+seed = 21
+replicates = 6
+generations = 600
+
+[family]
+name = "arrowbot"
+segments = 3
+
+[algorithm]
+name = "stochastic-pareto"
+population = 30
+
+[sweep]
+"family.p_morphology" = [0.0, 0.2]
+"""
+RUNS = 12
+LEASE = 4
+
+
+def reference_db(folder: Path, job: Path) -> str:
+    url = f"sqlite:///{folder / 'reference.db'}"
+    store = open_store(url)
+    exp, _ = submit(store, load_job(job))
+    Driver(store, InlineExecutor()).work(experiment_id=exp.id)
+    store.close()
+    return url
+
+
+def holders(url: str) -> dict[int, str | None]:
+    store = open_store(url, initialize=False)
+    try:
+        return {r.id: r.lease_owner for r in store.runs()}
+    finally:
+        store.close()
+
+
+def generations(url: str) -> int:
+    store = open_store(url, initialize=False)
+    try:
+        return int(store.execute_raw_for_tests("SELECT count(*) FROM generations")[0][0])
+    finally:
+        store.close()
+
+
+def start_driver(evoplat_bin: str, url: str) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [
+            evoplat_bin, "work", "--db", url, "--inline", "--quiet",
+            "--max-held", "2", "--lease-seconds", str(LEASE),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )  # fmt: skip
+
+
+def wait_until(condition, seconds: float = 120) -> None:  # type: ignore[no-untyped-def]
+    deadline = time.monotonic() + seconds
+    while not condition():
+        assert time.monotonic() < deadline, "timed out"
+        time.sleep(0.05)
+
+
+def test_four_drivers_one_killed_one_hung(
+    tmp_path: Path, evoplat_bin: str, postgres_url: str
+) -> None:
+    job = write_job(tmp_path, JOB)
+    reference = reference_db(tmp_path, job)
+    store = open_store(postgres_url)
+    submit(store, load_job(job))
+    store.close()
+
+    drivers = [start_driver(evoplat_bin, postgres_url) for _ in range(4)]
+    pids = {str(d.pid) for d in drivers}
+
+    def pid_of(owner: str | None) -> str | None:
+        return owner.split(":")[1] if owner else None
+
+    # Every driver takes its share (2 runs each) before anything is disturbed.
+    wait_until(lambda: {pid_of(o) for o in holders(postgres_url).values()} >= pids)
+    wait_until(lambda: generations(postgres_url) > 1200)
+    killed, hung = drivers[0], drivers[1]
+    killed.send_signal(signal.SIGKILL)
+    hung.send_signal(signal.SIGSTOP)
+    hung_runs = {r for r, o in holders(postgres_url).items() if pid_of(o) == str(hung.pid)}
+    assert hung_runs
+    # The hung driver's runs go to others once its lease has expired; meanwhile it is alive.
+    wait_until(
+        lambda: (
+            all(pid_of(holders(postgres_url)[r]) not in (str(hung.pid), None) for r in hung_runs)
+            or all(holders(postgres_url)[r] is None for r in hung_runs)
+        ),
+        seconds=60,
+    )
+    hung.send_signal(signal.SIGCONT)
+
+    outputs = [d.communicate(timeout=300) for d in drivers]
+    assert killed.returncode == -signal.SIGKILL
+    for d, (_out, err) in zip(drivers[1:], outputs[1:], strict=True):
+        assert d.returncode == 0, err
+    # Woken up, the hung driver found its runs taken and wrote nothing more to them.
+    assert "no longer held by this driver" in outputs[1][1]
+
+    store = open_store(postgres_url, initialize=False)
+    try:
+        runs = store.runs()
+        assert len(runs) == RUNS and {r.status for r in runs} == {"finished"}
+    finally:
+        store.close()
+    assert_same_results(reference, postgres_url)
+
+
+def test_three_drivers_share_a_sqlite_file_on_one_host(tmp_path: Path, evoplat_bin: str) -> None:
+    job = write_job(tmp_path, JOB.replace("generations = 600", "generations = 300"))
+    reference = reference_db(tmp_path, job)
+    url = f"sqlite:///{tmp_path / 'shared.db'}"
+    store = open_store(url)
+    submit(store, load_job(job))
+    store.close()
+    drivers = [start_driver(evoplat_bin, url) for _ in range(3)]
+    wait_until(lambda: generations(url) > 400)
+    drivers[0].send_signal(signal.SIGKILL)
+    outputs = [d.communicate(timeout=300) for d in drivers]
+    for d, (_out, err) in zip(drivers[1:], outputs[1:], strict=True):
+        assert d.returncode == 0, err
+    # The killed driver's runs were left to the others only if they were still claiming; any
+    # left over are resumed here, as a user would.
+    done = subprocess.run(
+        [evoplat_bin, "resume", "--db", url, "--inline", "--quiet"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert done.returncode == 0, done.stderr
+    assert_same_results(reference, url)
