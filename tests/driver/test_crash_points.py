@@ -1,8 +1,8 @@
 """Exact resume at any moment: a real `evoplat run` killed with SIGKILL at 23 points of a
 sweep - 14 inside a generation's write on SQLite and 3 on Postgres (after the generation's
-statements, before their commit), 6 at moments chosen by the clock - then resumed with
-`evoplat resume`. Every time, nothing is half-written after the kill, and the final database
-equals the uninterrupted run's."""
+statements, before their commit), 6 at moments chosen by the clock (in a longer sweep) - then
+resumed with `evoplat resume`. Every time, nothing is half-written after the kill, and the
+final database equals the uninterrupted run's."""
 
 from __future__ import annotations
 
@@ -49,18 +49,31 @@ WRITES = 2 * 151  # one generation write per generation per run
 # Writes spread over the sweep, the first and the last included.
 IN_WRITE = [1, 2, 17, 50, 77, 120, 151, 152, 180, 213, 250, 277, 301, 302]
 IN_WRITE_POSTGRES = [1, 151, 302]
-BY_CLOCK = [0.05, 0.2, 0.35, 0.5, 0.7, 0.9]
+# By the clock, a longer sweep (a generation takes about a millisecond here, so the short one
+# could end between a look at the database and the signal), killed once the share of its
+# writes below is recorded; the last leaves hundreds of writes to go.
+CLOCK_JOB = JOB.replace("generations = 150", "generations = 1500")
+CLOCK_WRITES = 2 * 1501
+BY_CLOCK = [0.05, 0.2, 0.35, 0.5, 0.65, 0.8]
+
+
+def uninterrupted(folder: Path, job: str) -> str:
+    url = f"sqlite:///{folder / 'reference.db'}"
+    store = open_store(url)
+    exp, _ = submit(store, load_job(write_job(folder, job)))
+    Driver(store, InlineExecutor()).work(experiment_id=exp.id)
+    store.close()
+    return url
 
 
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory: pytest.TempPathFactory) -> str:
-    folder = tmp_path_factory.mktemp("points-reference")
-    url = f"sqlite:///{folder / 'reference.db'}"
-    store = open_store(url)
-    exp, _ = submit(store, load_job(write_job(folder, JOB)))
-    Driver(store, InlineExecutor()).work(experiment_id=exp.id)
-    store.close()
-    return url
+    return uninterrupted(tmp_path_factory.mktemp("points-reference"), JOB)
+
+
+@pytest.fixture(scope="module")
+def clock_reference(tmp_path_factory: pytest.TempPathFactory) -> str:
+    return uninterrupted(tmp_path_factory.mktemp("clock-reference"), CLOCK_JOB)
 
 
 def recorded(db: Path) -> int:
@@ -68,7 +81,7 @@ def recorded(db: Path) -> int:
     if not db.exists():
         return 0
     try:
-        with sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=5) as conn:
+        with sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=0.1) as conn:
             return int(conn.execute("SELECT count(*) FROM generations").fetchone()[0])
     except sqlite3.OperationalError:
         return 0
@@ -162,9 +175,9 @@ def test_killed_inside_a_generation_write_on_postgres(
 
 @pytest.mark.parametrize("fraction", BY_CLOCK)
 def test_killed_at_a_moment_chosen_by_the_clock(
-    reference: str, tmp_path: Path, evoplat_bin: str, fraction: float
+    clock_reference: str, tmp_path: Path, evoplat_bin: str, fraction: float
 ) -> None:
-    job = write_job(tmp_path, JOB)
+    job = write_job(tmp_path, CLOCK_JOB)
     db = tmp_path / "crash.db"
     proc = subprocess.Popen(
         [evoplat_bin, "run", str(job), "--db", str(db), "--inline", "--quiet"],
@@ -172,14 +185,14 @@ def test_killed_at_a_moment_chosen_by_the_clock(
         stderr=subprocess.PIPE,
     )
     deadline = time.monotonic() + 120
-    while recorded(db) < fraction * WRITES:
+    while recorded(db) < fraction * CLOCK_WRITES:
         assert proc.poll() is None, proc.stderr.read().decode() if proc.stderr else ""
         assert time.monotonic() < deadline
         time.sleep(0.005)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
-    assert 0 < recorded(db) < WRITES
+    assert 0 < recorded(db) < CLOCK_WRITES
     url = f"sqlite:///{db}"
     assert_nothing_half_written(url)
     resume(url, evoplat_bin)
-    assert_same_results(reference, url)
+    assert_same_results(clock_reference, url)

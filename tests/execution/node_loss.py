@@ -7,18 +7,38 @@ Usage: python node_loss.py JOB.toml DATABASE_URL
 
 from __future__ import annotations
 
+import contextlib
 import json
 import sys
 import threading
 import time
+from typing import Any
 
+import psutil
 import ray
+from ray._private import ray_constants
 from ray.cluster_utils import Cluster
 
 from evoplat.driver import Driver, submit
 from evoplat.execution._ray import RayExecutor, _loopback_only
 from evoplat.jobs import load_job
 from evoplat.store import open_store
+
+_TASK_TITLES = ("ray::_advance", "ray::_evaluate")
+
+
+def working(node: Any) -> bool:
+    """Whether a worker process of this Ray node (a child of its raylet) runs a task now."""
+    (raylet,) = node.all_processes[ray_constants.PROCESS_TYPE_RAYLET]
+    try:
+        children = psutil.Process(raylet.process.pid).children(recursive=True)
+    except psutil.Error:
+        return False
+    for proc in children:
+        with contextlib.suppress(psutil.Error):
+            if " ".join(proc.cmdline()).startswith(_TASK_TITLES):
+                return True
+    return False
 
 
 def main() -> None:
@@ -44,7 +64,13 @@ def main() -> None:
     while int(watcher.execute_raw_for_tests("SELECT count(*) FROM generations")[0][0]) < 1500:
         assert time.monotonic() < deadline, "the job did not get far enough"
         time.sleep(0.05)
-    cluster.remove_node(nodes[0], allow_graceful=False)
+    # Remove a node that is working a task right now, so that work is lost for certain.
+    busy: list[Any] = []
+    while not busy:
+        assert time.monotonic() < deadline, "no node was seen working a task"
+        busy = [node for node in nodes if working(node)]
+        time.sleep(0.01)
+    cluster.remove_node(busy[0], allow_graceful=False)
     removed_at = int(watcher.execute_raw_for_tests("SELECT count(*) FROM generations")[0][0])
     watcher.close()
     worker.join(timeout=300)
