@@ -11,6 +11,7 @@ The hierarchy::
     ├── StoreError                 the database (CLI exit status 1)
     │   ├── DatabaseUnavailableError   cannot connect / open
     │   ├── SchemaMismatchError    the database is at another schema revision
+    │   ├── CorruptRecordError     a stored record (e.g. a genome's bytes) cannot be decoded
     │   └── LeaseLostError         another driver holds the run now
     └── ExecutionError             running the work (CLI exit status 1)
         ├── ClusterUnavailableError    Ray cannot be started or reached
@@ -22,8 +23,11 @@ to be read alone: what was wrong, what was expected, what to do.
 
 from __future__ import annotations
 
+import json
+
 __all__ = [
     "ClusterUnavailableError",
+    "CorruptRecordError",
     "DatabaseUnavailableError",
     "EvaluationError",
     "EvoplatError",
@@ -96,7 +100,9 @@ def _show(value: object) -> str:
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, str):
-        return '"' + value.replace('"', '\\"') + '"'
+        # JSON's escapes are TOML's: quotes, backslashes and control characters (a newline
+        # would break the one-line message) are escaped.
+        return json.dumps(value, ensure_ascii=False)
     text = repr(value)
     return text if len(text) <= 60 else text[:57] + "..."
 
@@ -108,7 +114,8 @@ class JobFileError(InputError):
         self.source = source
         self.key = key
         self.detail = message
-        where = f"{source}: {key}: " if key else f"{source}: "
+        shown = key if key is None or key.isprintable() else json.dumps(key, ensure_ascii=False)
+        where = f"{source}: {shown}: " if key else f"{source}: "
         super().__init__(where + message)
 
 
@@ -130,6 +137,11 @@ class DatabaseUnavailableError(StoreError):
 
 class SchemaMismatchError(StoreError):
     """The database's schema revision is not the one this evoplat uses."""
+
+
+class CorruptRecordError(StoreError):
+    """A record in the database cannot be decoded (e.g. a genome's stored bytes): the database
+    was changed outside evoplat. Names the database, the run and the record."""
 
 
 class LeaseLostError(StoreError):

@@ -254,6 +254,9 @@ class RunRecord:
     finished_at: float | None
     error: str | None
     summary: dict[str, float] | None = None
+    claimed_from: dict[str, Any] | None = field(default=None, compare=False, repr=False)
+    """Set by a claim: the run's status, lease, heartbeat, start time and error just before
+    it, so that :meth:`~evoplat.store.Store.undo_claim` can put them back."""
 
     def setup(self) -> RunSetup:
         """The program setup for this run."""

@@ -3,13 +3,17 @@
 from __future__ import annotations
 
 import contextlib
+import datetime
+import json
 from pathlib import Path
 
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from evoplat.algorithms import load_algorithm
 from evoplat.errors import JobFileError
+from evoplat.families import load_family
 from evoplat.jobs import derive_seed, expand, grid_points, load_job, parse_job
 
 from conftest import ROOT, SMALL_JOB, write_job
@@ -239,3 +243,231 @@ def test_seeds_do_not_depend_on_how_a_number_is_written() -> None:
 def test_explicit_seeds_decide_the_number_of_runs() -> None:
     spec = parse_job(ISSUE_EXAMPLE, "q.toml", ["experiment.seeds=[5, 6, 7]"])
     assert [r.seed for r in expand(spec)] == [5, 6, 7] * 2
+
+
+# -- fuzzing whole documents and --set overrides: only JobFileError, always one line ---------
+
+
+def refused_in_one_line(exc: JobFileError, source: str) -> None:
+    text = str(exc)
+    assert text.startswith(source), text
+    assert "\n" not in text and "\r" not in text, text
+
+
+def toml_string(text: str) -> str:
+    """A TOML basic string (JSON's escapes, but no surrogate pairs and DEL escaped)."""
+    return json.dumps(text, ensure_ascii=False).replace("\x7f", "\\u007f")
+
+
+def toml_value(value: object) -> str:
+    """``value`` in TOML (inline arrays and tables)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        if value != value:
+            return "nan"
+        if value in (float("inf"), float("-inf")):
+            return "inf" if value > 0 else "-inf"
+        return repr(value)
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, str):
+        return toml_string(value)
+    if isinstance(value, (datetime.datetime, datetime.date, datetime.time)):
+        return value.isoformat()
+    if isinstance(value, list):
+        return "[" + ", ".join(toml_value(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return (
+            "{" + ", ".join(f"{toml_string(k)} = {toml_value(v)}" for k, v in value.items()) + "}"
+        )
+    raise TypeError(value)
+
+
+def toml_document(document: dict[str, object]) -> str:
+    lines = []
+    for table, body in document.items():
+        if isinstance(body, dict):
+            lines.append(f"[{toml_string(table)}]")
+            lines += [f"{toml_string(k)} = {toml_value(v)}" for k, v in body.items()]
+        else:
+            lines.insert(0, f"{toml_string(table)} = {toml_value(body)}")
+    return "\n".join(lines) + "\n"
+
+
+KEY_TEXT = st.text(st.characters(blacklist_categories=("Cs",)), max_size=6)
+"""Text TOML can hold (no lone surrogates)."""
+WORDS = st.sampled_from(
+    [
+        "arrowbot",
+        "grn",
+        "stochastic-pareto",
+        "age-pareto",
+        "move",
+        "jump",
+        "dense",
+        "sparse",
+        "identity",
+        "base",
+        "auto",
+        "segment",
+        "generation",
+        "default",
+        "evs-legacy",
+        "error",
+        "fitness",
+        "connections",
+        "q",
+        "best",
+        "random",
+        "os:system",
+        "nosuchmodule:x",
+        "",
+        "123",
+        "a\nb",
+    ]
+)
+SCALARS = st.one_of(
+    st.integers(-(2**70), 2**70),
+    st.integers(-3, 60),
+    st.floats(),
+    st.booleans(),
+    KEY_TEXT,
+    WORDS,
+    st.datetimes(),
+    st.dates(),
+    st.times(),
+)
+TOML_VALUES = st.recursive(
+    SCALARS,
+    lambda inner: st.one_of(
+        st.lists(inner, max_size=4), st.dictionaries(KEY_TEXT, inner, max_size=3)
+    ),
+    max_leaves=8,
+)
+FAMILY_KEYS = sorted(
+    {p.name for f in ("arrowbot", "grn") for p in load_family(f).params} | {"name", "nope"}
+)
+ALGORITHM_KEYS = sorted(
+    {p.name for a in ("stochastic-pareto", "age-pareto") for p in load_algorithm(a).params}
+    | {"name", "nope"}
+)
+TABLE_KEYS = {
+    "experiment": [
+        "name",
+        "description",
+        "seed",
+        "seeds",
+        "replicates",
+        "generations",
+        "rng",
+        "nope",
+    ],
+    "family": FAMILY_KEYS,
+    "algorithm": ALGORITHM_KEYS,
+    "execution": ["unit", "task_seconds", "max_attempts", "cache", "nope"],
+}
+SWEEP_KEYS = [
+    *(f"family.{k}" for k in FAMILY_KEYS),
+    *(f"algorithm.{k}" for k in ALGORITHM_KEYS),
+    "experiment.generations",
+    "experiment.seed",
+    "execution.unit",
+    "nope",
+]
+BASE = {
+    "experiment": {"name": "fuzz", "generations": 1},
+    "family": {"name": "arrowbot"},
+    "algorithm": {"name": "stochastic-pareto"},
+}
+
+
+def _table(name: str) -> st.SearchStrategy[object]:
+    keyed = st.dictionaries(st.sampled_from(TABLE_KEYS[name]), TOML_VALUES, max_size=2)
+    base = BASE.get(name, {})
+    return st.one_of(
+        st.just(base),  # valid
+        keyed.map(lambda d: {**base, **d}),  # a valid base, changed
+        keyed.map(lambda d: {**base, **d}),
+        keyed,
+        TOML_VALUES,  # not even a table
+    )
+
+
+DOCUMENTS = st.fixed_dictionaries(
+    {name: _table(name) for name in ("experiment", "family", "algorithm")},
+    optional={
+        "execution": _table("execution"),
+        "sweep": st.one_of(
+            st.dictionaries(
+                st.sampled_from(SWEEP_KEYS),
+                st.one_of(st.lists(TOML_VALUES, max_size=3), TOML_VALUES),
+                max_size=3,
+            ),
+            TOML_VALUES,
+        ),
+    },
+)
+_STRUCTURED_OVERRIDE = st.tuples(
+    st.sampled_from(
+        [
+            "experiment.",
+            "family.",
+            "algorithm.",
+            "execution.",
+            "sweep.",
+            "sweep.family.",
+            "sweep.algorithm.",
+            "sweep.experiment.",
+            "family.segments.",
+            "nope.",
+            "",
+        ]
+    ),
+    st.one_of(st.sampled_from([*FAMILY_KEYS, *ALGORITHM_KEYS, "generations"]), KEY_TEXT),
+    st.one_of(
+        st.text(max_size=12),
+        st.sampled_from(["[]", "[1, 2]", "[[1, 2, 3]]", "inf", "nan", "1e400", "true", "{a = 1}"]),
+        TOML_VALUES.map(toml_value),
+    ),
+).map(lambda t: f"{t[0]}{t[1]}={t[2]}")
+OVERRIDES = st.lists(
+    st.one_of(_STRUCTURED_OVERRIDE, _STRUCTURED_OVERRIDE, st.text(max_size=30)), max_size=3
+)
+
+
+@settings(max_examples=300, suppress_health_check=[HealthCheck.too_slow], deadline=None)
+@given(DOCUMENTS, OVERRIDES)
+def test_no_document_or_override_makes_the_parser_raise_anything_but_one_line(
+    document: dict[str, object], overrides: list[str]
+) -> None:
+    """Whole job files (every table, known and unknown keys, every TOML type, nested tables,
+    sweeps of every shape) with --set overrides: valid, or one JobFileError line."""
+    text = toml_document(document)
+    try:
+        spec = parse_job(text, "fuzz.toml", overrides)
+        runs = expand(spec)
+    except JobFileError as exc:
+        refused_in_one_line(exc, "fuzz.toml")
+    else:
+        assert runs and json.dumps(spec.document, default=str)
+
+
+@settings(max_examples=300, suppress_health_check=[HealthCheck.too_slow], deadline=None)
+@given(OVERRIDES)
+def test_no_override_of_a_valid_job_raises_anything_but_one_line(overrides: list[str]) -> None:
+    try:
+        expand(parse_job(ISSUE_EXAMPLE, "q.toml", overrides))
+    except JobFileError as exc:
+        refused_in_one_line(exc, "q.toml")
+
+
+@pytest.mark.parametrize(
+    "override",
+    ["fam\nily.segments=3", "family.seg\nments=3", "family.morphology_mutation=mo\nve"],
+)
+def test_an_override_with_a_newline_is_refused_in_one_line(override: str) -> None:
+    with pytest.raises(JobFileError) as info:
+        parse_job(ISSUE_EXAMPLE, "q.toml", [override])
+    refused_in_one_line(info.value, "q.toml")
+    assert "\\n" in str(info.value)  # shown escaped, as TOML would write it

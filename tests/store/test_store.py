@@ -195,6 +195,29 @@ def test_release_finish_fail(store: SqlStore) -> None:
     assert store.run_counts(exp.id) == {"running": 1, "finished": 1, "failed": 1}
 
 
+def _claim_state(run: object) -> tuple[object, ...]:
+    fields = ("status", "lease_owner", "lease_expires_at", "heartbeat_at", "started_at", "error")
+    return tuple(getattr(run, f) for f in fields)
+
+
+def test_an_undone_claim_leaves_the_run_as_it_was(store: SqlStore) -> None:
+    exp = store.create_experiment(new_experiment(runs=2))
+    first, second = store.claim_runs("a", limit=2, lease_seconds=0.01)
+    store.fail_run("a", second.id, "boom")
+    time.sleep(0.02)  # first's lease expires: "b" takes it over, then gives it back
+    before = {r.id: _claim_state(r) for r in store.runs(exp.id)}
+    claimed = store.claim_runs("b", limit=5, lease_seconds=30, statuses=("failed",), expired=True)
+    assert sorted(r.id for r in claimed) == [first.id, second.id]
+    assert all(_claim_state(r) != before[r.id] for r in claimed)
+    for run in claimed:
+        store.undo_claim("b", run)
+    assert {r.id: _claim_state(r) for r in store.runs(exp.id)} == before
+    # Only the claimant can undo its claim.
+    (again,) = store.claim_runs("c", limit=1, lease_seconds=30, statuses=("failed",))
+    store.undo_claim("b", claimed[1])
+    assert store.run(again.id).lease_owner == "c"
+
+
 def test_failures_are_recorded(store: SqlStore) -> None:
     store.create_experiment(new_experiment(runs=1))
     (run,) = store.claim_runs("me", limit=1, lease_seconds=30)

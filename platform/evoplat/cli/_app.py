@@ -2,15 +2,68 @@
 
 from __future__ import annotations
 
-from typing import Annotated
+import sys
+from collections.abc import Sequence
+from typing import Annotated, Any
 
 import typer
+from typer.core import TyperGroup
 
 from evoplat import __version__
 from evoplat.cli import _db, _evaluate, _export, _reproduce, _run, _status
-from evoplat.cli._common import configure_logging, out
+from evoplat.cli._common import configure_logging, fail, out
+
+try:  # typer >= 0.22 carries its own copy of click
+    from typer._click import exceptions as click_exceptions
+except ImportError:  # pragma: no cover - older typer uses click itself
+    from click import exceptions as click_exceptions  # type: ignore[no-redef]
+
+# `evoplat` or `evoplat db` without a command shows the help (click >= 8.2 raises this for it).
+_NO_ARGS_IS_HELP: Any = getattr(click_exceptions, "NoArgsIsHelpError", ())
+
+
+class _OneLineErrors(TyperGroup):
+    """The ``evoplat`` group: a usage error (a missing argument, an unknown option, a value
+    out of range) is one line, ``error: ... (see: evoplat CMD --help)``, exit status 2, like
+    every other error, instead of click's usage block."""
+
+    def main(
+        self,
+        args: Sequence[str] | None = None,
+        prog_name: str | None = None,
+        complete_var: str | None = None,
+        standalone_mode: bool = True,
+        windows_expand_args: bool = True,
+        **extra: Any,
+    ) -> Any:
+        try:
+            result = super().main(
+                args,
+                prog_name,
+                complete_var,
+                standalone_mode=False,
+                windows_expand_args=windows_expand_args,
+                **extra,
+            )
+            code = result if isinstance(result, int) else 0
+        except _NO_ARGS_IS_HELP as exc:
+            exc.show()
+            code = exc.exit_code
+        except click_exceptions.UsageError as exc:
+            where = exc.ctx.command_path if exc.ctx is not None else "evoplat"
+            message = f"{exc.format_message().rstrip('.')} (see: {where} --help)"
+            code = fail(message, exc.exit_code).exit_code
+        except click_exceptions.ClickException as exc:
+            code = fail(exc.format_message(), exc.exit_code).exit_code
+        except typer.Abort:
+            code = fail("aborted", 1).exit_code
+        if standalone_mode:
+            sys.exit(code)
+        return code
+
 
 app = typer.Typer(
+    cls=_OneLineErrors,
     name="evoplat",
     help="Evolutionary-robotics experiments on Ray, recorded in SQLite or Postgres.\n\n"
     "Quick start: evoplat run jobs/quickstart.toml, then evoplat status.",

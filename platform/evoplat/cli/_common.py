@@ -6,20 +6,30 @@ import functools
 import json
 import logging
 import math
+import os
 import signal
 import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from pathlib import Path
 from typing import Annotated, Any, ParamSpec, TypeVar
 
 import typer
 from rich.console import Console
 
-from evoplat.errors import EvoplatError
-from evoplat.store import SqlStore, open_store
+from evoplat.errors import EvoplatError, InputError
+from evoplat.store import SqlStore, open_store, resolve_url, sqlite_path
+from evoplat.store._url import ENV_VAR, mask_secrets, mask_url
+
+try:  # typer >= 0.22 carries its own copy of click
+    from typer._click import exceptions as click_exceptions
+except ImportError:  # pragma: no cover - older typer uses click itself
+    from click import exceptions as click_exceptions  # type: ignore[no-redef]
 
 P = ParamSpec("P")
 R = TypeVar("R")
+
+log = logging.getLogger("evoplat.cli")
 
 out = Console(highlight=False, soft_wrap=True)
 err = Console(stderr=True, highlight=False, soft_wrap=True)
@@ -67,12 +77,22 @@ LeaseOption = Annotated[
 
 def fail(message: str, code: int = 2) -> typer.Exit:
     """Print ``error: message`` on stderr; return the Exit to raise."""
-    err.print(f"error: {message}", markup=False)
+    err.print(f"error: {one_line(message)}", markup=False)
     return typer.Exit(code)
 
 
+def one_line(text: str) -> str:
+    """``text`` on one line (an error is one line on stderr, whatever it quotes)."""
+    return " ".join(part.strip() for part in text.strip().splitlines() if part.strip())
+
+
 def cli_errors(fn: Callable[P, R]) -> Callable[P, R]:
-    """Turn evoplat's errors into one line on stderr and a non-zero exit status."""
+    """Turn evoplat's errors into one line on stderr and a non-zero exit status.
+
+    Anything else that escapes a command (a bug, or a database failing in a way evoplat does
+    not know) is one line too, exit status 1, with every password of the command's database
+    URL masked; ``evoplat -vv`` logs the traceback.
+    """
 
     @functools.wraps(fn)
     def wrapper(*args: P.args, **kwargs: P.kwargs) -> R:
@@ -82,11 +102,48 @@ def cli_errors(fn: Callable[P, R]) -> Callable[P, R]:
             raise fail(str(exc), exc.exit_code) from None
         except KeyboardInterrupt:
             raise fail("interrupted", 130) from None
+        except (typer.Exit, typer.Abort, click_exceptions.ClickException):
+            raise
+        except Exception as exc:
+            log.debug("unexpected error in evoplat %s", fn.__name__, exc_info=True)
+            db = kwargs.get("db")
+            raise fail(_unexpected(exc, db if isinstance(db, str) else None), 1) from None
 
     return wrapper
 
 
+_DATABASE_MODULES = ("sqlalchemy", "alembic", "psycopg", "sqlite3")
+
+
+def _unexpected(exc: Exception, db: str | None) -> str:
+    """One line for an exception evoplat does not know, with every password masked."""
+    cause = getattr(exc, "orig", None) or exc  # SQLAlchemy wraps the driver's error
+    text = one_line(str(cause)) or "(no message)"
+    hint = "evoplat -vv shows where it happened"
+    if type(exc).__module__.split(".")[0] in _DATABASE_MODULES:
+        try:
+            where = f"database {mask_url(resolve_url(db))}: "
+        except EvoplatError:
+            where = "database: "
+        kind = type(cause).__name__
+        message = f"{where}{text} (a database error evoplat does not know: {kind}; {hint})"
+    else:
+        message = f"unexpected {type(exc).__name__}: {text} (not an error evoplat knows; {hint})"
+    return mask_secrets(message, db or os.environ.get(ENV_VAR))
+
+
 def open_db(db: str | None, *, initialize: bool = True) -> SqlStore:
+    """The store at ``db``; a new SQLite file in a directory that does not exist is refused
+    (exit status 2) before anything is opened."""
+    url = resolve_url(db)
+    path = sqlite_path(url)
+    if initialize and path is not None and not Path(path).exists():
+        folder = Path(path).parent
+        if not folder.is_dir():
+            raise InputError(
+                f"--db {url}: the directory {folder} does not exist (create it, or give "
+                "another --db)"
+            )
     return open_store(db, initialize=initialize)
 
 

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import contextlib
 import shutil
 import tempfile
+from collections.abc import Iterator
 from enum import StrEnum
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, NoReturn, cast
 
 import pandas as pd
 import typer
@@ -18,6 +20,9 @@ from evoplat.analysis._frames import (
     _selected_runs,
 )
 from evoplat.cli._common import DbOption, cli_errors, fail, open_db, out
+from evoplat.errors import CorruptRecordError, GenomeFormatError
+from evoplat.families import decode_stored, load_family
+from evoplat.records import RunRecord
 from evoplat.store import TABLE_COLUMNS, StoreReader
 
 TABLES = ("runs", "generations", "genomes", "population", "fronts")
@@ -44,12 +49,14 @@ def export(
     if out_dir.exists() and not out_dir.is_dir():
         raise fail(f"--out {out_dir}: exists and is not a directory")
     store = open_db(db, initialize=False)
+    created = [p for p in (out_dir, *out_dir.parents) if not p.exists()]  # made by this export
     try:
         exp_name = store.experiment(experiment).name  # fails before anything is created
         out_dir.mkdir(parents=True, exist_ok=True)
     except BaseException:
         store.close()
         raise
+    done = False
     tmp = Path(tempfile.mkdtemp(prefix=".evoplat-export-", dir=out_dir))
     try:
         with store.snapshot() as reader:
@@ -57,19 +64,54 @@ def export(
             counts = {}
             for table in TABLES:
                 path = tmp / f"{table}.{fmt.value}"
-                counts[table] = _write_table(reader, table, runs, path, fmt)
+                try:
+                    counts[table] = _write_table(reader, table, runs, path, fmt)
+                except GenomeFormatError as exc:
+                    _raise_corrupt_genome(reader, runs, store.url, exc)
         for table in TABLES:
             name = f"{table}.{fmt.value}"
             (tmp / name).replace(out_dir / name)
+        done = True
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
         store.close()
+        if not done:  # a failed export leaves no directory it made
+            for made in created:
+                with contextlib.suppress(OSError):
+                    made.rmdir()
     out.print(f'exported experiment "{exp_name}" to {out_dir}/:', markup=False)
     for table in TABLES:
         out.print(f"  {table}.{fmt.value}: {counts[table]} rows", markup=False)
 
 
-def _frames(reader: StoreReader, table: str, runs: list) -> object:  # type: ignore[type-arg]
+def _raise_corrupt_genome(
+    reader: StoreReader,
+    runs: list,  # type: ignore[type-arg]
+    url: str,
+    exc: GenomeFormatError,
+) -> NoReturn:
+    """Name the run and genome whose stored bytes do not decode (``exc`` says why)."""
+    columns = TABLE_COLUMNS["genomes"]
+    data_at, id_at = columns.index("data"), columns.index("genome_id")
+    for run in runs:
+        family = load_family(run.params["family"]["name"])
+        fparams = family.resolve({k: v for k, v in run.params["family"].items() if k != "name"})
+        for row in reader.rows("genomes", [run.id]):
+            decode_stored(
+                family,
+                bytes(cast(bytes, row[data_at])),
+                fparams,
+                url=url,
+                run_id=run.id,
+                genome_id=int(cast(int, row[id_at])),
+            )
+    raise CorruptRecordError(
+        f"database {url}: a stored genome cannot be decoded ({exc}); the database was changed "
+        "outside evoplat"
+    ) from None
+
+
+def _frames(reader: StoreReader, table: str, runs: list[RunRecord]) -> Iterator[pd.DataFrame]:
     if table == "runs":
         yield _runs_frame(runs)
         return
@@ -84,32 +126,75 @@ def _frames(reader: StoreReader, table: str, runs: list) -> object:  # type: ign
             yield pd.DataFrame(rows, columns=list(TABLE_COLUMNS[table]))
 
 
-def _write_table(reader: StoreReader, table: str, runs: list, path: Path, fmt: Format) -> int:  # type: ignore[type-arg]
-    total = 0
-    writer = None
-    first = True
+def _write_table(
+    reader: StoreReader, table: str, runs: list[RunRecord], path: Path, fmt: Format
+) -> int:
+    """Write one table a chunk of runs at a time; returns the number of rows.
+
+    The chunks need not agree. While a sweep is being worked, a chunk whose runs have recorded
+    nothing yet has no summary or metric columns, and a column that is empty in one chunk has
+    no type there (Parquet: null). So each chunk is written to a part file of its own, and the
+    table is then put together from the parts with every column any chunk has (in the order
+    they first appear; empty where a chunk has none) and, for Parquet, one type per column
+    that holds every chunk's values.
+    """
+    parts: list[tuple[Path, list[str], int]] = []
     try:
-        for frame in _frames(reader, table, runs):  # type: ignore[attr-defined]
-            assert isinstance(frame, pd.DataFrame)
-            total += len(frame)
+        for i, frame in enumerate(_frames(reader, table, runs)):
+            part = path.with_name(f"{path.name}.part{i}")
             if fmt is Format.csv:
-                frame.to_csv(path, mode="w" if first else "a", header=first, index=False)
+                frame.to_csv(part, index=False)
             else:
                 import pyarrow as pa
                 import pyarrow.parquet as pq
 
-                arrow = pa.Table.from_pandas(frame, preserve_index=False)
-                if writer is None:
-                    writer = pq.ParquetWriter(path, arrow.schema)
-                elif arrow.schema != writer.schema:
-                    arrow = arrow.cast(writer.schema)
-                writer.write_table(arrow)
-            first = False
+                pq.write_table(pa.Table.from_pandas(frame, preserve_index=False), part)
+            parts.append((part, [str(c) for c in frame.columns], len(frame)))
+        if len(parts) == 1:
+            parts[0][0].replace(path)
+        elif fmt is Format.csv:
+            _join_csv(parts, path)
+        else:
+            _join_parquet([part for part, _, _ in parts], path)
     finally:
-        if writer is not None:
-            writer.close()
-    if first:  # no frame at all
-        pd.DataFrame().to_csv(
-            path, index=False
-        ) if fmt is Format.csv else pd.DataFrame().to_parquet(path)
-    return total
+        for part, _, _ in parts:
+            part.unlink(missing_ok=True)
+    return sum(rows for _, _, rows in parts)
+
+
+def _join_csv(parts: list[tuple[Path, list[str], int]], path: Path) -> None:
+    """One CSV file from part files with headers: the union of their columns; a part with
+    exactly those columns is copied as it is, one with fewer is filled with empty fields."""
+    columns = list(dict.fromkeys(c for _, cols, _ in parts for c in cols))
+    with path.open("w", encoding="utf-8", newline="") as out_file:
+        pd.DataFrame(columns=columns).to_csv(out_file, index=False)
+        for part, cols, rows in parts:
+            if rows == 0:
+                continue
+            if cols == columns:
+                with part.open(encoding="utf-8", newline="") as part_file:
+                    part_file.readline()  # its header
+                    shutil.copyfileobj(part_file, out_file)
+                continue
+            text = pd.read_csv(part, dtype=str, keep_default_na=False, na_filter=False)
+            text.reindex(columns=columns, fill_value="").to_csv(out_file, header=False, index=False)
+
+
+def _join_parquet(parts: list[Path], path: Path) -> None:
+    """One Parquet file from part files: the union of their columns, with types unified
+    (null with anything, integers with floats), missing columns as nulls."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    schema = pa.unify_schemas(
+        [pq.read_schema(part).remove_metadata() for part in parts], promote_options="permissive"
+    )
+    with pq.ParquetWriter(path, schema) as writer:
+        for part in parts:
+            data = pq.read_table(part).replace_schema_metadata(None)
+            for name in schema.names:
+                if name not in data.column_names:
+                    data = data.append_column(
+                        schema.field(name), pa.nulls(len(data), schema.field(name).type)
+                    )
+            writer.write_table(data.select(schema.names).cast(schema))

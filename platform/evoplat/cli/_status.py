@@ -10,9 +10,16 @@ from typing import Annotated, Any
 import typer
 from rich.table import Table
 
-from evoplat.cli._common import DbOption, JsonOption, cli_errors, open_db, out, print_json
+from evoplat.cli._common import (
+    DbOption,
+    JsonOption,
+    cli_errors,
+    open_db,
+    out,
+    print_json,
+)
 from evoplat.driver import holder_is_dead
-from evoplat.families import load_family
+from evoplat.families import decode_stored, load_family
 from evoplat.records import RunRecord
 
 
@@ -135,7 +142,17 @@ def show(
             "birth_generation": best.birth_generation,
             "operator": best.operator,
             "metrics": best.metrics,
-            "genome": family.to_json(family.decode(best.data, fparams), fparams),
+            "genome": family.to_json(
+                decode_stored(
+                    family,
+                    best.data,
+                    fparams,
+                    url=store.url,
+                    run_id=run.id,
+                    genome_id=best.genome_id,
+                ),
+                fparams,
+            ),
         }
     if json_:
         print_json(info)

@@ -39,7 +39,7 @@ from evoplat.execution import (
     generations_for,
     make_plan,
 )
-from evoplat.families import load_family
+from evoplat.families import decode_stored, load_family
 from evoplat.records import Checkpoint, FailureRecord, GenerationRecord, RunRecord
 from evoplat.store import Store
 
@@ -274,9 +274,19 @@ class Driver:
         )
         if not runs:
             return 0
+        try:
+            snapshots = [self._snapshot(run) for run in runs]
+        except BaseException:
+            # E.g. a corrupt checkpoint genome: refuse before anything is worked, and leave
+            # these runs exactly as they were.
+            for run in runs:
+                try:
+                    self.store.undo_claim(self.owner, run)
+                except EvoplatError as exc:
+                    log.warning("could not give back run %s: %s", run.id, exc)
+            raise
         self.progress.claimed(runs)
-        for run in runs:
-            snapshot = self._snapshot(run)
+        for run, snapshot in zip(runs, snapshots, strict=True):
             family = load_family(run.setup().family)
             fparams = family.resolve(run.setup().family_params)
             execution = self._execution_of(run.experiment_id)
@@ -306,6 +316,17 @@ class Driver:
             return Snapshot(setup, None)
         needed = load_algorithm(setup.algorithm).required_members(cp.state)
         members = tuple(self.store.genomes(run.id, needed))
+        family = load_family(setup.family)
+        fparams = family.resolve(setup.family_params)
+        for member in members:  # a genome that cannot be decoded stops the resume here
+            decode_stored(
+                family,
+                member.data,
+                fparams,
+                url=self.store.url,
+                run_id=run.id,
+                genome_id=member.genome_id,
+            )
         return Snapshot(setup, Checkpoint(run.id, cp.generation, cp.state, members))
 
     # -- scheduling --------------------------------------------------------------------------

@@ -16,6 +16,7 @@ from evoplat.families._contract import (
 )
 from evoplat.families._params import ParamSpec, resolve_params
 from evoplat.families._registry import ENTRY_POINT_GROUP, available_families, load_family
+from evoplat.families._stored import decode_stored
 
 __all__ = [
     "ENTRY_POINT_GROUP",
@@ -29,6 +30,7 @@ __all__ = [
     "Params",
     "RandomStream",
     "available_families",
+    "decode_stored",
     "evaluate",
     "load_family",
     "resolve_params",

@@ -9,6 +9,7 @@ from the sweep: the override wins.
 from __future__ import annotations
 
 import copy
+import json
 import tomllib
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -36,14 +37,13 @@ def apply_overrides(
     for item in overrides:
         key, sep, raw = item.partition("=")
         key = key.strip()
+        where = f"{source} (--set {_shown(item)})"
         if not sep or not key:
-            raise JobFileError(
-                f"{source} (--set {item})", "expected KEY=VALUE, e.g. family.segments=5"
-            )
+            raise JobFileError(where, "expected KEY=VALUE, e.g. family.segments=5")
         table, _, rest = key.partition(".")
         if table not in _TABLES or not rest:
             raise JobFileError(
-                f"{source} (--set {item})",
+                where,
                 "the key must start with a table: " + ", ".join(t + "." for t in _TABLES),
                 key=key,
             )
@@ -57,6 +57,12 @@ def apply_overrides(
             if isinstance(sweep, dict):
                 sweep.pop(key, None)
     return doc
+
+
+def _shown(text: str) -> str:
+    """``text`` as typed, or quoted with escapes if it holds a newline or another control
+    character (an error message is one line)."""
+    return text if text.isprintable() else json.dumps(text, ensure_ascii=False)
 
 
 def _flat(table: Mapping[str, Any], prefix: str = "") -> list[tuple[str, Any]]:

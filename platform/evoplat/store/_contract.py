@@ -167,6 +167,12 @@ class Store(StoreReader):
         """Release held runs with a new status (``interrupted`` or ``queued``)."""
 
     @abstractmethod
+    def undo_claim(self, owner: str, run: RunRecord) -> None:
+        """Give back a run that ``owner`` claimed (``run`` as :meth:`claim_runs` returned it)
+        and has not worked: its status, lease, heartbeat, start time and error become what
+        they were before the claim, so that the database is as if it had not been claimed."""
+
+    @abstractmethod
     def record_failures(self, failures: Sequence[FailureRecord]) -> None:
         """Record failed evaluation attempts."""
 

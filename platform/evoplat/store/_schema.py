@@ -11,8 +11,10 @@ from alembic.config import Config
 from alembic.runtime.migration import MigrationContext
 from alembic.script import ScriptDirectory
 from sqlalchemy import Connection, inspect
+from sqlalchemy.exc import DBAPIError, OperationalError
 
-from evoplat.errors import SchemaMismatchError
+from evoplat.errors import SchemaMismatchError, StoreError
+from evoplat.store._url import mask_url
 
 
 def migrations_dir() -> Path:
@@ -66,8 +68,23 @@ def known_revision(revision: str) -> bool:
 
 
 def upgrade(connection: Connection) -> None:
-    """Bring the database to the head revision (in the connection's transaction)."""
-    command.upgrade(alembic_config(connection), "head")
+    """Bring the database to the head revision (in the connection's transaction).
+
+    Raises:
+        StoreError: the database refused a migration (e.g. a Postgres ``search_path`` that
+            names no existing schema, or a user who may not create tables), in one line.
+    """
+    try:
+        command.upgrade(alembic_config(connection), "head")
+    except OperationalError:
+        raise  # the caller reports an unreachable database
+    except DBAPIError as exc:
+        url = mask_url(connection.engine.url.render_as_string(hide_password=False))
+        text = str(exc.orig if exc.orig is not None else exc).strip()
+        reason = text.splitlines()[0] if text else type(exc).__name__
+        raise StoreError(
+            f"database {url}: cannot create or upgrade the evoplat schema: {reason}"
+        ) from None
 
 
 def mismatch_message(state: SchemaState, masked_url: str) -> str:

@@ -15,6 +15,7 @@ import threading
 import time
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager, suppress
+from dataclasses import replace
 from pathlib import Path
 from typing import Any, cast
 
@@ -405,6 +406,7 @@ class SqlStore(Store):
             ids = list(conn.execute(query).scalars())
             if not ids:
                 return []
+            before = {r.id: r for r in _Reader(conn).runs_by_ids(ids)}
             conn.execute(
                 update(_runs)
                 .where(_runs.c.id.in_(ids))
@@ -417,7 +419,24 @@ class SqlStore(Store):
                     error=None,
                 )
             )
-            return _Reader(conn).runs_by_ids(ids)
+            return [
+                replace(run, claimed_from=_claim_fields(before[run.id]))
+                for run in _Reader(conn).runs_by_ids(ids)
+            ]
+
+    def undo_claim(self, owner: str, run: RunRecord) -> None:
+        if run.claimed_from is None:
+            raise ValueError(f"run {run.id}: not a record returned by claim_runs")
+        with self._write() as conn:
+            conn.execute(
+                update(_runs)
+                .where(
+                    _runs.c.id == run.id,
+                    _runs.c.lease_owner == owner,
+                    _runs.c.status == "running",
+                )
+                .values(**run.claimed_from)
+            )
 
     def renew_leases(self, owner: str, run_ids: Sequence[int], lease_seconds: float) -> set[int]:
         if not run_ids:
@@ -874,3 +893,15 @@ def _run(row: Any) -> RunRecord:
         error=row.error,
         summary=loads(row.summary),
     )
+
+
+def _claim_fields(run: RunRecord) -> dict[str, Any]:
+    """The columns a claim changes, as they are in ``run``."""
+    return {
+        "status": run.status,
+        "lease_owner": run.lease_owner,
+        "lease_expires_at": run.lease_expires_at,
+        "heartbeat_at": run.heartbeat_at,
+        "started_at": run.started_at,
+        "error": run.error,
+    }

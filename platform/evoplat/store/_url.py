@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
+import re
+from urllib.parse import quote, quote_plus
 
-from sqlalchemy.engine import make_url
+from sqlalchemy.engine import URL, make_url
 from sqlalchemy.exc import ArgumentError
 
 from evoplat.errors import InputError
@@ -14,21 +17,55 @@ DEFAULT_URL = "sqlite:///evoplat.db"
 
 ENV_VAR = "EVOPLAT_DB"
 
+_DRIVERS = {"sqlite": ("pysqlite",), "postgresql": ("psycopg",)}
+"""The drivers evoplat installs, per database (the first is the default)."""
+
+_SECRET_QUERY_KEYS = ("password", "sslpassword")
+"""libpq connection parameters that carry secrets when given in the URL's query string."""
+
+_SECRET_QUERY = re.compile(
+    "([?&](?:" + "|".join(_SECRET_QUERY_KEYS) + ")=)[^&#]*", flags=re.IGNORECASE
+)
+
+_USAGE = "use sqlite:///FILE or postgresql+psycopg://USER@HOST/DB"
+
+
+def _parse(url: str) -> URL:
+    """``make_url``, with every parse failure as one :class:`InputError`."""
+    try:
+        return make_url(url)
+    except (ArgumentError, ValueError) as exc:
+        # ValueError: e.g. a port that is not a number ("invalid literal for int()").
+        reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise InputError(
+            f"--db: not a database URL: {mask_url(url)} ({reason}; {_USAGE})"
+        ) from None
+
 
 def resolve_url(db: str | None) -> str:
-    """``db``, else ``$EVOPLAT_DB``, else :data:`DEFAULT_URL`. A bare path means a SQLite file."""
+    """``db``, else ``$EVOPLAT_DB``, else :data:`DEFAULT_URL`. A bare path means a SQLite file.
+
+    Raises:
+        InputError: not a URL, a database or driver evoplat does not support, or an in-memory
+            SQLite database (which would keep nothing).
+    """
     url = db or os.environ.get(ENV_VAR) or DEFAULT_URL
     if "://" not in url:
         url = "sqlite:///" + url
-    try:
-        parsed = make_url(url)
-    except ArgumentError:
-        raise InputError(f"--db: not a database URL: {mask_url(url)}") from None
+    parsed = _parse(url)
     backend = parsed.get_backend_name()
-    if backend not in ("sqlite", "postgresql"):
+    if backend not in _DRIVERS:
+        raise InputError(f"--db: unsupported database {backend!r} in {mask_url(url)} ({_USAGE})")
+    driver = parsed.get_driver_name()
+    if "+" in parsed.drivername and driver not in _DRIVERS[backend]:
         raise InputError(
-            f"--db: unsupported database {backend!r} in {mask_url(url)} "
-            "(use sqlite:///FILE or postgresql+psycopg://USER@HOST/DB)"
+            f"--db: unsupported driver {driver!r} in {mask_url(url)} (evoplat installs "
+            f"{backend}+{_DRIVERS[backend][0]}; {_USAGE})"
+        )
+    if backend == "sqlite" and parsed.database in (None, "", ":memory:"):
+        raise InputError(
+            f"--db: {url} is an in-memory database, which keeps nothing; give a file "
+            "(e.g. sqlite:///evoplat.db)"
         )
     if backend == "postgresql" and parsed.drivername == "postgresql":
         # psycopg 3 is the driver evoplat installs; plain postgresql:// would ask for psycopg2.
@@ -37,17 +74,42 @@ def resolve_url(db: str | None) -> str:
 
 
 def mask_url(url: str) -> str:
-    """The URL with its password replaced by ``***`` (safe to print or log)."""
+    """The URL with its password replaced by ``***`` (safe to print or log): the password
+    after ``USER:`` and a ``password`` (or ``sslpassword``) in the query string."""
     try:
-        return make_url(url).render_as_string(hide_password=True)
-    except ArgumentError:
+        masked = make_url(url).render_as_string(hide_password=True)
+    except (ArgumentError, ValueError):
         # Not parseable: hide anything between "://user:" and "@".
+        masked = url
         head, sep, tail = url.partition("://")
         if sep and "@" in tail:
             cred, _, rest = tail.rpartition("@")
-            user = cred.split(":", 1)[0]
-            return f"{head}://{user}:***@{rest}"
-        return url
+            if ":" in cred:
+                masked = f"{head}://{cred.split(':', 1)[0]}:***@{rest}"
+    return _SECRET_QUERY.sub(r"\1***", masked)
+
+
+_URL_CREDENTIALS = re.compile(r"(\b[a-zA-Z][\w+.-]*://[^:/@\s]*:)[^@\s]+@")
+
+
+def mask_secrets(text: str, url: str | None = None) -> str:
+    """``text`` with the password of ``url`` (as given, or percent-decoded), the password of
+    every URL in it and every ``password=`` query value replaced by ``***``: for messages
+    that quote something evoplat did not write itself, such as a driver's error text."""
+    secrets: set[str] = set()
+    if url:
+        with contextlib.suppress(ArgumentError, ValueError):
+            password = make_url(url).password
+            if password:
+                secrets |= {str(password), quote(str(password), safe=""), quote_plus(str(password))}
+        _scheme, sep, tail = url.partition("://")
+        cred = tail.rpartition("@")[0] if sep else ""
+        if ":" in cred:
+            secrets.add(cred.split(":", 1)[1])
+    for secret in sorted(filter(None, secrets), key=len, reverse=True):
+        text = text.replace(secret, "***")
+    text = _URL_CREDENTIALS.sub(r"\1***@", text)
+    return _SECRET_QUERY.sub(r"\1***", text)
 
 
 def sqlite_path(url: str) -> str | None:
