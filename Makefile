@@ -40,6 +40,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/time_to_result.py
 	$(BIN)/python benchmarks/grn_eval.py
 	$(BIN)/python benchmarks/grn_experiment.py
+	$(BIN)/python benchmarks/shared_queue.py
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
