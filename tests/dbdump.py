@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import sqlite3
+from pathlib import Path
 from typing import Any
 
 from evoplat.store import open_store
@@ -30,6 +32,7 @@ def dump(url: str, experiment: str | None = None) -> dict[tuple[Any, ...], dict[
                         "genomes": [row[1:] for row in reader.rows("genomes", [run.id])],
                         "population": [row[1:] for row in reader.rows("population", [run.id])],
                         "generations": [row[1:] for row in reader.rows("generations", [run.id])],
+                        "lineages": [row[1:] for row in reader.rows("lineages", [run.id])],
                         "checkpoint": None if cp is None else (cp.generation, cp.state),
                     }
     finally:
@@ -50,6 +53,18 @@ def assert_same_results(a: str, b: str, experiment: str | None = None) -> None:
             "generations",
             "population",
             "genomes",
+            "lineages",
             "checkpoint",
         ):
             assert da[key][part] == db[key][part], f"{key}: {part} differs"
+
+
+def recorded(db: Path) -> int:
+    """Generations recorded so far (read while the run writes: SQLite file, read-only)."""
+    if not db.exists():
+        return 0
+    try:
+        with sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=0.1) as conn:
+            return int(conn.execute("SELECT count(*) FROM generations").fetchone()[0])
+    except sqlite3.OperationalError:
+        return 0

@@ -8,7 +8,16 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from evoplat.families import Family, GenomeFormatError, MetricSpec, Params, ParamSpec, RandomStream
+from evoplat.families import (
+    Family,
+    GenomeFormatError,
+    Metrics,
+    MetricSpec,
+    Params,
+    ParamSpec,
+    RandomStream,
+    Scaffolding,
+)
 
 
 class CountingFamily(Family[tuple[int, int]]):
@@ -85,3 +94,64 @@ def _flaky(genomes: Sequence[tuple[int, int]]) -> None:
 
 
 family = CountingFamily()
+
+
+class _StubScaffolding(Scaffolding):
+    """F_S = base + a0 * near + a1 * small; the goal is ``goal``; size is ``connections``."""
+
+    primary = "goal"
+    size = "connections"
+
+    def random_coefficients(self, rng: RandomStream) -> tuple[float, ...]:
+        return tuple(2.0 ** (rng.below(9) - 4) for _ in range(2))
+
+    def mutate_coefficients(
+        self, coefficients: tuple[float, ...], rng: RandomStream, bounded: bool
+    ) -> tuple[float, ...]:
+        i = rng.below(2)
+        factor = 2.0 if rng.below(2) else 0.5
+        return tuple(c * factor if j == i else c for j, c in enumerate(coefficients))
+
+    def fixed_coefficients(self) -> tuple[float, ...]:
+        return (1.0, 1.0)
+
+    def scaffolded(self, metrics: Metrics, coefficients: tuple[float, ...]) -> float:
+        return (
+            metrics["base"] + coefficients[0] * metrics["near"] + coefficients[1] * metrics["small"]
+        )
+
+
+class ScaffoldedFamily(CountingFamily):
+    """The counting genome (a, b) with scaffolded fitness: goal = max(0, 5 - |a - target|)
+    (0 when b > 3: a "collision gate"), base = the goal before the gate, near = 1 / (1 + |a|),
+    small = 1 / (1 + b), connections = b."""
+
+    name: ClassVar[str] = "scaffolded"
+    metrics: ClassVar[tuple[MetricSpec, ...]] = (
+        MetricSpec("goal", "max", "gated"),
+        MetricSpec("base", "max", "ungated"),
+        MetricSpec("near", "max", "a component"),
+        MetricSpec("small", "max", "another component"),
+        MetricSpec("connections", "min", "b"),
+    )
+    objectives: ClassVar[tuple[str, ...]] = ("goal",)
+
+    def scaffolding(self, params: Params) -> Scaffolding:
+        return _StubScaffolding()
+
+    def evaluate_batch(
+        self, genomes: Sequence[tuple[int, int]], params: Params
+    ) -> dict[str, np.ndarray]:
+        a = np.array([g[0] for g in genomes], dtype=float)
+        b = np.array([g[1] for g in genomes], dtype=float)
+        base = np.maximum(0.0, 5.0 - np.abs(a - params["target"]))
+        return {
+            "goal": np.where(b > 3, 0.0, base),
+            "base": base,
+            "near": 1.0 / (1.0 + np.abs(a)),
+            "small": 1.0 / (1.0 + b),
+            "connections": b,
+        }
+
+
+scaffolded = ScaffoldedFamily()

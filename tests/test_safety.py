@@ -622,7 +622,8 @@ def test_the_sql_scan_sees_every_call_site() -> None:
         for scope, _call, _sql in SqlScan(parse(path)).sites()
     }
     for where in [
-        ("platform/evoplat/store/_sql.py", "SqlStore.record_generation"),
+        ("platform/evoplat/store/_sql.py", "SqlStore._write_generation"),
+        ("platform/evoplat/store/_sql.py", "SqlStore._end_hung_holders"),
         ("platform/evoplat/store/_sql.py", "SqlStore._insert_many"),
         ("platform/evoplat/store/_sql.py", "SqlStore._make_engine._connect"),
         ("platform/evoplat/store/_sql.py", "_Reader.ancestry"),

@@ -94,6 +94,29 @@ def genome_record(row: GenomeRow) -> GenomeRecord:
 
 
 @dataclass(frozen=True)
+class LineageRecord:
+    """A lineage of a run as an algorithm keeps it (scaffolding meta-evolution): genomes that
+    share one set of algorithm-level values (``data``, e.g. the scaffolding coefficients) and
+    one age.
+
+    Attributes:
+        lineage_id: the run's lineage number (the ``lineage_id`` of its genomes).
+        born_generation: the generation that made it.
+        origin: how it was made (``initial``, ``random``, ``coefficients-mutated``, ...).
+        parent_lineage_id: the lineage it was made from, if any.
+        data: its JSON values (``{"coefficients": [...]}``).
+        ended_generation: the generation that discarded it (``None`` while it lives).
+    """
+
+    lineage_id: int
+    born_generation: int
+    origin: str
+    parent_lineage_id: int | None
+    data: dict[str, Any]
+    ended_generation: int | None = None
+
+
+@dataclass(frozen=True)
 class GenerationRecord:
     """Everything one generation of one run writes, in one transaction.
 
@@ -109,6 +132,8 @@ class GenerationRecord:
         checkpoint: the algorithm's state after this generation.
         failures: the failed evaluation attempts of this generation's genomes (recorded in
             the same transaction).
+        lineages: the lineages born or discarded this generation (recorded in the same
+            transaction; a lineage is written when born and again when it ends).
     """
 
     run_id: int
@@ -120,6 +145,7 @@ class GenerationRecord:
     summary: dict[str, float]
     checkpoint: dict[str, Any]
     failures: tuple[FailureRecord, ...] = ()
+    lineages: tuple[LineageRecord, ...] = ()
 
     @classmethod
     def of(

@@ -179,7 +179,7 @@ def test_export(finished: str, tmp_path: Path, fmt: str) -> None:
     read = pd.read_parquet if fmt == "parquet" else pd.read_csv
     files = {
         name: read(out_dir / f"{name}.{fmt}")
-        for name in ("runs", "generations", "genomes", "population", "fronts")
+        for name in ("runs", "generations", "genomes", "population", "fronts", "lineages")
     }
     assert sorted(p.name for p in out_dir.iterdir()) == sorted(f"{n}.{fmt}" for n in files)
     runs = files["runs"]
@@ -208,6 +208,8 @@ def test_export(finished: str, tmp_path: Path, fmt: str) -> None:
         fronts.groupby(["run_id", "generation"]).size()
         == gens.set_index(["run_id", "generation"])["front_size"]
     ).all()
+    # Only algorithms that keep lineages (scaffolding-lineages) write any.
+    assert len(files["lineages"]) == 0 and "lineage_id" in files["lineages"].columns
     code, _, err = cli("export", "nope", "--out", str(tmp_path / "x"), "--db", finished)
     assert code == 2 and "no experiment" in err
 

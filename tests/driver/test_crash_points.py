@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import os
 import signal
-import sqlite3
 import subprocess
 import time
 from pathlib import Path
@@ -22,7 +21,7 @@ from evoplat.store import open_store
 from evoplat.store._faults import VARIABLE
 
 from conftest import write_job
-from dbdump import assert_same_results
+from dbdump import assert_same_results, recorded
 
 pytestmark = [pytest.mark.slow, pytest.mark.crash]
 
@@ -74,17 +73,6 @@ def reference(tmp_path_factory: pytest.TempPathFactory) -> str:
 @pytest.fixture(scope="module")
 def clock_reference(tmp_path_factory: pytest.TempPathFactory) -> str:
     return uninterrupted(tmp_path_factory.mktemp("clock-reference"), CLOCK_JOB)
-
-
-def recorded(db: Path) -> int:
-    """Generations recorded so far (read while the run writes: SQLite file, read-only)."""
-    if not db.exists():
-        return 0
-    try:
-        with sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=0.1) as conn:
-            return int(conn.execute("SELECT count(*) FROM generations").fetchone()[0])
-    except sqlite3.OperationalError:
-        return 0
 
 
 def count_generations(url: str) -> int:

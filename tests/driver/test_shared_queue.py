@@ -6,17 +6,20 @@ more to them. The final database equals an uninterrupted single-driver run."""
 
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import time
 from pathlib import Path
 
+import psutil
 import pytest
 
 from evoplat.driver import Driver, submit
 from evoplat.execution import InlineExecutor
 from evoplat.jobs import load_job
 from evoplat.store import open_store
+from evoplat.store._faults import VARIABLE
 
 from conftest import write_job
 from dbdump import assert_same_results
@@ -28,7 +31,7 @@ JOB = """
 name = "queue"
 seed = 21
 replicates = 6
-generations = 600
+generations = 1000
 
 [family]
 name = "arrowbot"
@@ -104,25 +107,35 @@ def test_four_drivers_one_killed_one_hung(
     def pid_of(owner: str | None) -> str | None:
         return owner.split(":")[1] if owner else None
 
-    # Every driver takes its share (2 runs each) before anything is disturbed.
-    wait_until(lambda: {pid_of(o) for o in holders(postgres_url).values()} >= pids)
-    wait_until(lambda: generations(postgres_url) > 1200)
     killed, hung = drivers[0], drivers[1]
-    killed.send_signal(signal.SIGKILL)
-    hung.send_signal(signal.SIGSTOP)
-    hung_runs = {r for r, o in holders(postgres_url).items() if pid_of(o) == str(hung.pid)}
-    assert hung_runs
-    # The hung driver's runs go to others once its lease has expired; meanwhile it is alive.
-    wait_until(
-        lambda: (
-            all(pid_of(holders(postgres_url)[r]) not in (str(hung.pid), None) for r in hung_runs)
-            or all(holders(postgres_url)[r] is None for r in hung_runs)
-        ),
-        seconds=60,
-    )
-    hung.send_signal(signal.SIGCONT)
-
-    outputs = [d.communicate(timeout=300) for d in drivers]
+    try:
+        # Every driver takes its share (2 runs each) before anything is disturbed, and early,
+        # so that the others still have work (and so look for runs to claim) well after the
+        # hung driver's lease has expired.
+        wait_until(lambda: {pid_of(o) for o in holders(postgres_url).values()} >= pids)
+        wait_until(lambda: generations(postgres_url) > 200)
+        killed.send_signal(signal.SIGKILL)
+        hung.send_signal(signal.SIGSTOP)
+        hung_runs = {r for r, o in holders(postgres_url).items() if pid_of(o) == str(hung.pid)}
+        assert hung_runs
+        # The hung driver's runs go to others once its lease has expired; it is alive.
+        wait_until(
+            lambda: (
+                all(
+                    pid_of(holders(postgres_url)[r]) not in (str(hung.pid), None) for r in hung_runs
+                )
+                or all(holders(postgres_url)[r] is None for r in hung_runs)
+            ),
+            seconds=60,
+        )
+        hung.send_signal(signal.SIGCONT)
+        outputs = [d.communicate(timeout=300) for d in drivers]
+    finally:
+        for d in drivers:  # a stopped driver would hold its database locks for ever
+            if d.poll() is None:
+                d.send_signal(signal.SIGCONT)
+                d.kill()
+                d.communicate()
     assert killed.returncode == -signal.SIGKILL
     for d, (_out, err) in zip(drivers[1:], outputs[1:], strict=True):
         assert d.returncode == 0, err
@@ -139,7 +152,7 @@ def test_four_drivers_one_killed_one_hung(
 
 
 def test_three_drivers_share_a_sqlite_file_on_one_host(tmp_path: Path, evoplat_bin: str) -> None:
-    job = write_job(tmp_path, JOB.replace("generations = 600", "generations = 300"))
+    job = write_job(tmp_path, JOB.replace("generations = 1000", "generations = 300"))
     reference = reference_db(tmp_path, job)
     url = f"sqlite:///{tmp_path / 'shared.db'}"
     store = open_store(url)
@@ -161,3 +174,55 @@ def test_three_drivers_share_a_sqlite_file_on_one_host(tmp_path: Path, evoplat_b
     )
     assert done.returncode == 0, done.stderr
     assert_same_results(reference, url)
+
+
+def test_a_driver_hung_inside_a_write_does_not_block_its_runs(
+    tmp_path: Path, evoplat_bin: str, postgres_url: str
+) -> None:
+    """A driver stopped (SIGSTOP) in the middle of a generation's write holds no lock on its
+    run (the write and its COMMIT are one pipeline), so once its lease has expired another
+    driver takes the run over - while it is still stopped. Woken, it finds the run taken."""
+    one_run = JOB.replace("replicates = 6", "replicates = 1").replace("[0.0, 0.2]", "[0.2]")
+    job = write_job(tmp_path, one_run)
+    reference = reference_db(tmp_path, job)
+    store = open_store(postgres_url)
+    submit(store, load_job(job))
+    store.close()
+    env = {**os.environ, VARIABLE: "record:50:stop"}
+    hung = subprocess.Popen(
+        [
+            evoplat_bin, "work", "--db", postgres_url, "--inline", "--quiet",
+            "--lease-seconds", str(LEASE),
+        ],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+    )  # fmt: skip
+    taker = None
+    try:
+        wait_until(lambda: psutil.Process(hung.pid).status() == psutil.STATUS_STOPPED)
+        time.sleep(LEASE + 1)  # its lease has expired; it holds no lock (the write and its
+        # COMMIT are one pipeline, and the pipeline was not sent)
+        taker = start_driver(evoplat_bin, postgres_url)
+        _out, err = taker.communicate(timeout=300)
+        assert taker.returncode == 0, err
+        # Taken over and finished while the hung driver was still stopped.
+        store = open_store(postgres_url, initialize=False)
+        try:
+            assert [r.status for r in store.runs()] == ["finished"]
+        finally:
+            store.close()
+        hung.send_signal(signal.SIGCONT)
+        _out, hung_err = hung.communicate(timeout=120)
+    finally:
+        for proc in (hung, taker):
+            if proc is not None and proc.poll() is None:
+                proc.send_signal(signal.SIGCONT)
+                proc.kill()
+                proc.communicate()
+    assert hung.returncode == 0, hung_err
+    assert "no longer held by this driver" in hung_err
+    store = open_store(postgres_url, initialize=False)
+    try:
+        assert {r.status for r in store.runs()} == {"finished"}
+    finally:
+        store.close()
+    assert_same_results(reference, postgres_url)

@@ -1,6 +1,6 @@
 """Run by tests/execution/test_node_loss.py in a process of its own: a job on a Ray cluster of
-three worker nodes (ray.cluster_utils.Cluster, all on 127.0.0.1), one of which is removed -
-killed, not drained - while the job runs.
+three worker nodes (ray.cluster_utils.Cluster, all on 127.0.0.1), one of which is lost -
+its raylet and worker processes killed, not drained - while the job runs.
 
 Usage: python node_loss.py JOB.toml DATABASE_URL
 """
@@ -27,18 +27,33 @@ from evoplat.store import open_store
 _TASK_TITLES = ("ray::_advance", "ray::_evaluate")
 
 
-def working(node: Any) -> bool:
-    """Whether a worker process of this Ray node (a child of its raylet) runs a task now."""
+def processes(node: Any) -> list[psutil.Process]:
+    """The worker processes of this Ray node (children of its raylet)."""
     (raylet,) = node.all_processes[ray_constants.PROCESS_TYPE_RAYLET]
     try:
-        children = psutil.Process(raylet.process.pid).children(recursive=True)
+        return list(psutil.Process(raylet.process.pid).children(recursive=True))
     except psutil.Error:
-        return False
-    for proc in children:
+        return []
+
+
+def working(node: Any) -> bool:
+    """Whether a worker process of this Ray node runs a task now."""
+    for proc in processes(node):
         with contextlib.suppress(psutil.Error):
             if " ".join(proc.cmdline()).startswith(_TASK_TITLES):
                 return True
     return False
+
+
+def lose(cluster: Cluster, node: Any) -> None:
+    """The node disappears at once, as a machine that loses power: its worker processes are
+    killed together with its raylet (removing the raylet alone lets a running task finish
+    and send its result straight to the driver)."""
+    victims = processes(node)
+    for proc in victims:
+        with contextlib.suppress(psutil.Error):
+            proc.kill()
+    cluster.remove_node(node, allow_graceful=False)
 
 
 def main() -> None:
@@ -70,7 +85,7 @@ def main() -> None:
         assert time.monotonic() < deadline, "no node was seen working a task"
         busy = [node for node in nodes if working(node)]
         time.sleep(0.01)
-    cluster.remove_node(busy[0], allow_graceful=False)
+    lose(cluster, busy[0])
     removed_at = int(watcher.execute_raw_for_tests("SELECT count(*) FROM generations")[0][0])
     watcher.close()
     worker.join(timeout=300)

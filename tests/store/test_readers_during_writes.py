@@ -81,7 +81,7 @@ population = 10
 WRITE_SECONDS = 40.0  # at most this long (a busy machine); usually the reads are done sooner
 MIN_READS = 3  # each reader must have read the database mid-write at least this often
 STATUS_ORDER = {"queued": 0, "running": 1, "interrupted": 2, "finished": 3}
-TABLES = ("runs", "generations", "genomes", "population", "fronts")
+TABLES = ("runs", "generations", "genomes", "population", "fronts", "lineages")
 
 Progress = dict[int, tuple[int, ...]]
 """Per run: (last generation seen or -1, status rank[, genomes seen])."""
@@ -92,13 +92,15 @@ Progress = dict[int, tuple[int, ...]]
 
 @dataclass
 class Seen:
-    """One read of the experiment: the export's five tables as frames."""
+    """One read of the experiment: the export's tables as frames (``lineages`` is empty for
+    this experiment's algorithm)."""
 
     runs: pd.DataFrame
     generations: pd.DataFrame
     genomes: pd.DataFrame
     population: pd.DataFrame
     fronts: pd.DataFrame
+    lineages: pd.DataFrame | None = None
     generations_per_run: int = GENERATIONS
     one_snapshot: bool = True  # False: each frame read on its own (checked as it is read)
 

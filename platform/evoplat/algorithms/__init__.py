@@ -5,6 +5,7 @@ from __future__ import annotations
 from evoplat.algorithms._age_pareto import AgePareto
 from evoplat.algorithms._contract import Algorithm, Individual, Outcome
 from evoplat.algorithms._registry import ALGORITHMS, load_algorithm
+from evoplat.algorithms._scaffolding_lineages import ScaffoldingLineages
 from evoplat.algorithms._stochastic_pareto import StochasticPareto
 from evoplat.algorithms._streams import (
     RNG_MODES,
@@ -24,6 +25,7 @@ __all__ = [
     "Individual",
     "LegacyStream",
     "Outcome",
+    "ScaffoldingLineages",
     "StochasticPareto",
     "Stream",
     "load_algorithm",

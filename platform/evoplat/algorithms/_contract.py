@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 from evoplat.families import Family, Metrics, ParamSpec, resolve_params
+from evoplat.records import LineageRecord
 
 
 @dataclass(frozen=True, slots=True)
@@ -54,6 +55,8 @@ class Outcome:
         front: the Pareto front (or elite), genome ids in population order.
         best_id: the generation's best genome.
         summary: numbers about the generation (``best_<metric>``, family extras).
+        lineages: the lineages born or discarded this generation, for algorithms that keep
+            lineages (recorded in the store's ``lineages`` table).
     """
 
     generation: int
@@ -62,6 +65,7 @@ class Outcome:
     front: tuple[int, ...]
     best_id: int
     summary: dict[str, float] = field(default_factory=dict)
+    lineages: tuple[LineageRecord, ...] = ()
 
 
 class Algorithm(ABC):

@@ -4,12 +4,14 @@ from __future__ import annotations
 
 from evoplat.algorithms._age_pareto import AgePareto
 from evoplat.algorithms._contract import Algorithm
+from evoplat.algorithms._scaffolding_lineages import ScaffoldingLineages
 from evoplat.algorithms._stochastic_pareto import StochasticPareto
 from evoplat.errors import NotFoundError
 
 ALGORITHMS: dict[str, type[Algorithm]] = {
     StochasticPareto.name: StochasticPareto,
     AgePareto.name: AgePareto,
+    ScaffoldingLineages.name: ScaffoldingLineages,
 }
 
 

@@ -19,6 +19,7 @@ from evoplat.analysis._frames import (
     fronts_frame,
     generations_frame,
     genomes_frame,
+    lineages_frame,
     population_frame,
     runs_frame,
 )
@@ -31,6 +32,7 @@ __all__ = [
     "fronts_frame",
     "generations_frame",
     "genomes_frame",
+    "lineages_frame",
     "plot_curves",
     "population_frame",
     "runs_frame",

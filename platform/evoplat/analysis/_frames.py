@@ -189,6 +189,36 @@ def failures_frame(
     return _table_frame(source, experiment, runs, "failures")
 
 
+def lineages_frame(
+    source: Source, experiment: ExperimentRef, runs: Sequence[int] | None = None
+) -> pd.DataFrame:
+    """The lineages of runs whose algorithm keeps them (``scaffolding-lineages``): run,
+    lineage, born and ended generation, parent lineage, origin, and the lineage's values
+    (``coefficient_0`` ... for the scaffolding coefficients). Empty for other algorithms."""
+    with _reader(source) as reader:
+        run_ids = [r.id for r in _selected_runs(reader, experiment, runs)]
+        return _lineages_frame(reader, run_ids)
+
+
+def _lineages_frame(reader: StoreReader, run_ids: Sequence[int]) -> pd.DataFrame:
+    columns = [c for c in TABLE_COLUMNS["lineages"] if c != "data"]
+    rows = []
+    for row in reader.rows("lineages", run_ids):
+        record = dict(zip(TABLE_COLUMNS["lineages"], row, strict=True))
+        data = json.loads(str(record.pop("data")))
+        for key, value in data.items():
+            if isinstance(value, list):
+                record.update({f"{key.rstrip('s')}_{i}": v for i, v in enumerate(value)})
+            else:
+                record[key] = value
+        rows.append(record)
+    frame = pd.DataFrame(rows, columns=None if rows else columns)
+    for name in ("ended_generation", "parent_lineage_id"):
+        if name in frame:
+            frame[name] = frame[name].astype("Int64")
+    return frame
+
+
 def _table_frame(
     source: Source, experiment: ExperimentRef, runs: Sequence[int] | None, table: Any
 ) -> pd.DataFrame:

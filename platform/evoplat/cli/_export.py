@@ -16,6 +16,7 @@ import typer
 from evoplat.analysis._frames import (
     _generations_frame,
     _genomes_frame,
+    _lineages_frame,
     _runs_frame,
     _selected_runs,
 )
@@ -25,7 +26,7 @@ from evoplat.families import decode_stored, load_family
 from evoplat.records import RunRecord
 from evoplat.store import TABLE_COLUMNS, StoreReader
 
-TABLES = ("runs", "generations", "genomes", "population", "fronts")
+TABLES = ("runs", "generations", "genomes", "population", "fronts", "lineages")
 _RUNS_PER_CHUNK = 20
 
 
@@ -121,6 +122,8 @@ def _frames(reader: StoreReader, table: str, runs: list[RunRecord]) -> Iterator[
             yield _generations_frame(reader, [r.id for r in part])
         elif table == "genomes":
             yield _genomes_frame(reader, part, decode=True)
+        elif table == "lineages":
+            yield _lineages_frame(reader, [r.id for r in part])
         else:
             rows = list(reader.rows(table, [r.id for r in part]))  # type: ignore[arg-type]
             yield pd.DataFrame(rows, columns=list(TABLE_COLUMNS[table]))

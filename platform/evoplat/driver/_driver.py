@@ -192,14 +192,16 @@ class Driver:
         )
         heartbeat.start()
         claimed_total = 0
+        # With room, look for claimable runs again now and then (a claim is a write), and at
+        # least twice per lease, so that an expired lease is noticed soon after it expires.
+        reclaim_seconds = min(_RECLAIM_SECONDS, self.lease_seconds / 2)
         try:
             last_empty_claim = -math.inf
             while not self._stop.is_set():
                 room = self.max_active - len(self._active)
                 if max_runs is not None:
                     room = min(room, max_runs - claimed_total)
-                # With nothing to claim, look again only now and then: a claim is a write.
-                if room > 0 and time.monotonic() - last_empty_claim > _RECLAIM_SECONDS:
+                if room > 0 and time.monotonic() - last_empty_claim > reclaim_seconds:
                     got = self._claim(
                         room, experiment_id=experiment_id, statuses=statuses, expired=expired
                     )

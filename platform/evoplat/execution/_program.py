@@ -166,6 +166,7 @@ class RunProgram:
             summary=outcome.summary,
             checkpoint=state,
             failures=failed,
+            lineages=outcome.lineages,
         )
 
     def snapshot(self) -> Snapshot:

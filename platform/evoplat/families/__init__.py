@@ -12,6 +12,7 @@ from evoplat.families._contract import (
     MetricSpec,
     Params,
     RandomStream,
+    Scaffolding,
     evaluate,
 )
 from evoplat.families._params import ParamSpec, resolve_params
@@ -29,6 +30,7 @@ __all__ = [
     "ParamSpec",
     "Params",
     "RandomStream",
+    "Scaffolding",
     "available_families",
     "decode_stored",
     "evaluate",

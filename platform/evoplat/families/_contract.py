@@ -88,6 +88,38 @@ class MetricSpec:
         return float(self.selection_format % value)
 
 
+class Scaffolding(ABC):
+    """A family whose fitness an algorithm combines per lineage (scaffolding meta-evolution).
+
+    Evaluation returns the fitness components as metrics; the algorithm keeps one coefficient
+    vector per lineage and asks this object to combine them into the scaffolded fitness F_S,
+    so that a genome is never evaluated again because coefficients changed.
+    """
+
+    primary: str
+    """The metric that is the real goal (maximised), e.g. the assembly family's ``f_p``."""
+    size: str | None = None
+    """A metric to minimise beside F_S in the sparsity-biased variant (e.g. ``connections``)."""
+
+    @abstractmethod
+    def random_coefficients(self, rng: RandomStream) -> tuple[float, ...]:
+        """A fresh coefficient vector, drawn from ``rng``."""
+
+    @abstractmethod
+    def mutate_coefficients(
+        self, coefficients: tuple[float, ...], rng: RandomStream, bounded: bool
+    ) -> tuple[float, ...]:
+        """A mutated copy of ``coefficients`` (``bounded``: kept within the family's range)."""
+
+    @abstractmethod
+    def fixed_coefficients(self) -> tuple[float, ...]:
+        """The coefficients of the fixed-by-hand control (e.g. all ones)."""
+
+    @abstractmethod
+    def scaffolded(self, metrics: Metrics, coefficients: tuple[float, ...]) -> float:
+        """F_S of a genome with ``metrics`` in a lineage with ``coefficients``."""
+
+
 class Family(ABC, Generic[G]):
     """A genome family: codec, variation and batched evaluation.
 
@@ -196,6 +228,22 @@ class Family(ABC, Generic[G]):
     def selection_format(self, metric: str, params: Params) -> str | None:
         """The format selection rounds ``metric`` through (default: the MetricSpec's)."""
         return self.metric(metric).selection_format
+
+    def scaffolding(self, params: Params) -> Scaffolding | None:
+        """How this family's fitness is scaffolded, for the ``scaffolding-lineages``
+        algorithm; ``None`` (the default): it is not."""
+        return None
+
+    def replay_page(self, genome: G, params: Params, title: str) -> str | None:
+        """A self-contained HTML page that replays one evaluation of ``genome`` (what
+        ``evoplat replay`` writes), or ``None`` if the family has no replay (the default).
+
+        Args:
+            genome: the genome to simulate again.
+            params: the run's resolved family parameters.
+            title: the page's heading (the CLI names the run and the genome).
+        """
+        return None
 
     def legacy_ids(self, operator: str) -> tuple[int, int]:
         """How the original server numbered a genome made by ``operator``: ``(ids it used,

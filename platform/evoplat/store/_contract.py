@@ -38,7 +38,9 @@ from evoplat.records import (
     RunRecord,
 )
 
-TableName = Literal["runs", "generations", "genomes", "population", "fronts", "failures"]
+TableName = Literal[
+    "runs", "generations", "genomes", "population", "fronts", "failures", "lineages"
+]
 """The tables a reader can stream (the export's file names)."""
 
 TABLE_COLUMNS: dict[str, tuple[str, ...]] = {
@@ -65,8 +67,18 @@ TABLE_COLUMNS: dict[str, tuple[str, ...]] = {
     "population": ("run_id", "generation", "position", "genome_id", "in_front"),
     "fronts": ("run_id", "generation", "position", "population_position", "genome_id"),
     "failures": ("run_id", "generation", "genome_id", "attempt", "worker", "error", "created_at"),
+    "lineages": (
+        "run_id",
+        "lineage_id",
+        "born_generation",
+        "ended_generation",
+        "parent_lineage_id",
+        "origin",
+        "data",
+    ),
 }
-"""Columns of :meth:`StoreReader.rows` per table; ``summary`` and ``metrics`` are JSON text."""
+"""Columns of :meth:`StoreReader.rows` per table; ``summary``, ``metrics`` and ``data`` are
+JSON text."""
 
 
 class StoreReader(ABC):

@@ -122,6 +122,22 @@ class CheckpointRow(Base):
     state: Mapped[str] = mapped_column(Text)
 
 
+class Lineage(Base):
+    """The lineages of runs whose algorithm keeps them (scaffolding meta-evolution): written
+    when a lineage is born and again when it is discarded, in that generation's transaction.
+    ``data`` is JSON (e.g. ``{"coefficients": [...]}``)."""
+
+    __tablename__ = "lineages"
+
+    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id"), primary_key=True)
+    lineage_id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=False)
+    born_generation: Mapped[int] = mapped_column(Integer)
+    ended_generation: Mapped[int | None] = mapped_column(Integer)
+    parent_lineage_id: Mapped[int | None] = mapped_column(Integer)
+    origin: Mapped[str] = mapped_column(String(64))
+    data: Mapped[str] = mapped_column(Text)
+
+
 class EvaluationFailure(Base):
     __tablename__ = "evaluation_failures"
     __table_args__ = (Index("ix_evaluation_failures_run_id", "run_id"),)

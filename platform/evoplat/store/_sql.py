@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import threading
 import time
 from collections.abc import Iterator, Sequence
@@ -57,13 +58,14 @@ from evoplat.records import (
     dumps_numbers,
 )
 from evoplat.store._contract import Store, StoreReader, TableName
-from evoplat.store._faults import crash_point
+from evoplat.store._faults import crash_pending, crash_point
 from evoplat.store._models import (
     CheckpointRow,
     EvaluationFailure,
     Experiment,
     Generation,
     Genome,
+    Lineage,
     Run,
 )
 from evoplat.store._schema import known_revision, mismatch_message, schema_state, upgrade
@@ -77,6 +79,7 @@ _genomes = cast(Table, Genome.__table__)
 _generations = cast(Table, Generation.__table__)
 _checkpoints = cast(Table, CheckpointRow.__table__)
 _failures = cast(Table, EvaluationFailure.__table__)
+_lineages = cast(Table, Lineage.__table__)
 
 _ROW_BATCH = 5000
 _PG_ROWS_PER_INSERT = 1000
@@ -164,7 +167,9 @@ class SqlStore(Store):
             pool_size=4,
             max_overflow=8,
             pool_pre_ping=True,
-            connect_args={"connect_timeout": 10},
+            # The tag names this process as a lease owner does (host:pid:start), so that a
+            # driver taking over an expired lease can end the sessions of a hung holder.
+            connect_args={"connect_timeout": 10, "application_name": _session_name(_tag())},
         )
 
         @event.listens_for(engine, "connect")
@@ -184,6 +189,8 @@ class SqlStore(Store):
     def _write(self) -> Iterator[Connection]:
         try:
             with self._engine.begin() as conn:
+                if not self.is_sqlite:
+                    conn.exec_driver_sql(_IDLE_WRITE_TIMEOUT)
                 yield conn
         except OperationalError as exc:
             raise self._unavailable(exc) from exc
@@ -212,6 +219,7 @@ class SqlStore(Store):
                     self._hot = self._engine.raw_connection()
                 except OperationalError as exc:
                     raise self._unavailable(exc) from exc
+
             raw = self._hot.dbapi_connection
             cursor = raw.cursor()
             try:
@@ -404,6 +412,15 @@ class SqlStore(Store):
             query = query.with_for_update(skip_locked=True)
         with self._write() as conn:
             ids = list(conn.execute(query).scalars())
+            if expired and not self.is_sqlite and len(ids) < limit:
+                freed = self._end_hung_holders(conn, now, ids, experiment_id)
+                deadline = time.monotonic() + 2.0  # the ended sessions release their locks
+                while freed and time.monotonic() < deadline:
+                    time.sleep(0.05)
+                    more = [i for i in conn.execute(query).scalars() if i not in ids]
+                    ids += more[: limit - len(ids)]
+                    freed -= set(more)
+                ids.sort()
             if not ids:
                 return []
             before = {r.id: r for r in _Reader(conn).runs_by_ids(ids)}
@@ -423,6 +440,47 @@ class SqlStore(Store):
                 replace(run, claimed_from=_claim_fields(before[run.id]))
                 for run in _Reader(conn).runs_by_ids(ids)
             ]
+
+    def _end_hung_holders(
+        self, conn: Connection, now: float, claimed: list[int], experiment_id: int | None
+    ) -> set[int]:
+        """Postgres: end the database sessions of drivers whose leases expired while their
+        runs' rows are still locked (``SKIP LOCKED`` skipped them). Such a driver hangs in
+        the middle of a write (SIGSTOP, a frozen host); until its sessions end, its runs could
+        not be taken over. Its lease has expired, so they are not its runs any more; if it
+        wakes, its writes are refused as for any lost lease. The runs are claimable at the
+        next claim."""
+        query = select(_runs.c.id, _runs.c.lease_owner).where(
+            _runs.c.status == "running", _runs.c.lease_expires_at < now
+        )
+        if experiment_id is not None:
+            query = query.where(_runs.c.experiment_id == experiment_id)
+        stuck = [
+            (run_id, holder)
+            for run_id, holder in conn.execute(query)
+            if run_id not in claimed and holder
+        ]
+        freed: set[int] = set()
+        for holder in sorted({holder for _, holder in stuck}):
+            tag = _session_name(holder.rsplit(":", 1)[0])
+            ended = conn.execute(
+                text(
+                    "SELECT count(pg_terminate_backend(pid)) FROM pg_stat_activity "
+                    "WHERE application_name = :tag AND pid <> pg_backend_pid()"
+                ),
+                {"tag": tag},
+            ).scalar()
+            if ended:
+                runs = sorted(r for r, h in stuck if h == holder)
+                log.warning(
+                    "ended %s database session(s) of driver %s, whose lease on run(s) %s "
+                    "expired while it kept them locked",
+                    ended,
+                    holder,
+                    ", ".join(map(str, runs)),
+                )
+                freed.update(runs)
+        return freed
 
     def undo_claim(self, owner: str, run: RunRecord) -> None:
         if run.claimed_from is None:
@@ -461,7 +519,6 @@ class SqlStore(Store):
         # machinery would cost more than the writes themselves.
         now = time.time()
         run_id, g = record.run_id, record.generation
-        sql = self._sql
         update_params: tuple[Any, ...] = (g, now + lease_seconds, now, run_id, owner)
         if g > 0:
             update_params += (g - 1,)
@@ -483,6 +540,47 @@ class SqlStore(Store):
             (f.run_id, f.generation, f.genome_id, f.attempt, f.worker, f.error, now)
             for f in record.failures
         ]
+        lineage_rows = [
+            (
+                run_id,
+                ln.lineage_id,
+                ln.born_generation,
+                ln.ended_generation,
+                ln.parent_lineage_id,
+                ln.origin,
+                dumps(ln.data),
+            )
+            for ln in record.lineages
+        ]
+        try:
+            self._write_generation(
+                owner, run_id, g, update_params, genome_rows, generation_row, checkpoint_row,
+                failure_rows, lineage_rows,
+            )  # fmt: skip
+        except DatabaseUnavailableError:
+            # The connection went away mid-write (e.g. another driver ended the sessions of
+            # this one, whose lease on some run had expired): if this run is still ours and
+            # the generation not written, write it again on a new connection.
+            if not self._still_ours_after_lost_connection(owner, run_id, g):
+                return
+            self._write_generation(
+                owner, run_id, g, update_params, genome_rows, generation_row, checkpoint_row,
+                failure_rows, lineage_rows,
+            )  # fmt: skip
+
+    def _write_generation(
+        self,
+        owner: str,
+        run_id: int,
+        g: int,
+        update_params: tuple[Any, ...],
+        genome_rows: list[tuple[Any, ...]],
+        generation_row: tuple[Any, ...],
+        checkpoint_row: tuple[Any, ...],
+        failure_rows: list[tuple[Any, ...]],
+        lineage_rows: list[tuple[Any, ...]],
+    ) -> None:
+        sql = self._sql
         advance = sql["advance_first" if g == 0 else "advance"]
         with self._hot_transaction() as cursor:
             if self.is_sqlite:
@@ -493,30 +591,41 @@ class SqlStore(Store):
                     cursor.execute(sql["generation"], generation_row)
                     cursor.execute(sql["checkpoint"], checkpoint_row)
                     self._insert_many(cursor, "failure", failure_rows)
+                    for row in lineage_rows:  # an upsert: a lineage is written again as it ends
+                        cursor.execute(sql["lineage"], row)
                     crash_point("record")
             else:
-                # Postgres: every statement in one round trip (psycopg's pipeline mode); if the
-                # lease check matched no row, the transaction is rolled back below.
+                # Postgres: every statement and the COMMIT in one round trip (psycopg's
+                # pipeline mode). The lease check fails the transaction if it matched no row,
+                # and the rest of the pipeline is then skipped. (A driver that hangs while the
+                # pipeline is under way keeps its run's row locked, and the server's idle
+                # timeout does not apply to a pipeline; claim_runs ends such a holder's
+                # sessions once its lease has expired.)
                 connection = cursor.connection
-                check = connection.cursor()
+                checked = sql["advance_first_or_fail" if g == 0 else "advance_or_fail"]
                 try:
-                    with connection.pipeline():
-                        check.execute(advance, update_params)
+                    with connection.pipeline() as pipeline:
+                        cursor.execute(checked, update_params)
                         self._insert_many(cursor, "genomes", genome_rows)
                         cursor.execute(sql["generation"], generation_row)
                         cursor.execute(sql["checkpoint"], checkpoint_row)
                         self._insert_many(cursor, "failure", failure_rows)
-                    updated = check.rowcount
-                    crash_point("record")
+                        for row in lineage_rows:
+                            cursor.execute(sql["lineage"], row)
+                        if crash_pending("record", kill=True):
+                            pipeline.sync()  # killed once the statements ran, uncommitted
+                        crash_point("record")  # (stopped: the statements sent, row locked)
+                        cursor.execute("COMMIT")
+                    updated = 1
                 except self._dbapi.Error:
-                    # The inserts of a generation that is not ours to write fail too (e.g. a
-                    # duplicate): report the lease or sequence problem if that is what it was.
+                    # The lease check (or an insert of a generation that is not ours to write,
+                    # e.g. a duplicate) failed: report the lease or sequence problem.
+                    with suppress(self._dbapi.Error):
+                        connection.rollback()
                     problem = self._lease_problem(owner, run_id, g)
                     if problem is not None:
                         raise problem from None
                     raise
-                finally:
-                    check.close()
             if updated != 1:
                 raise self._lease_problem(owner, run_id, g) or LeaseLostError(
                     f"run {run_id}: generation {g} was not recorded"
@@ -536,6 +645,27 @@ class SqlStore(Store):
                 f"{prefix} VALUES {', '.join([one] * len(chunk))}",
                 [v for row in chunk for v in row],
             )
+
+    def _still_ours_after_lost_connection(self, owner: str, run_id: int, generation: int) -> bool:
+        """After a connection was lost in a generation's write: ``False`` if the write was
+        committed all the same, ``True`` if the run is still ours and the generation is not
+        written. Raises :class:`LeaseLostError` if the run is no longer ours, and
+        :class:`DatabaseUnavailableError` if the database cannot be reached to tell."""
+        with self._read() as conn:
+            row = conn.execute(
+                select(_runs.c.status, _runs.c.lease_owner, _runs.c.generation).where(
+                    _runs.c.id == run_id
+                )
+            ).first()
+        if row is not None and row.lease_owner == owner and row.status == "running":
+            if row.generation == generation:
+                return False
+            if (row.generation is None and generation == 0) or row.generation == generation - 1:
+                return True
+        problem = self._lease_problem(owner, run_id, generation)
+        if problem is not None:
+            raise problem from None
+        return True
 
     def _lease_problem(self, owner: str, run_id: int, generation: int) -> LeaseLostError | None:
         """Why ``owner`` may not write ``generation`` of the run (``None``: it may)."""
@@ -747,6 +877,21 @@ class _Reader(StoreReader):
                 .where(c.run_id == run_id)
                 .order_by(c.id)
             )
+        elif table == "lineages":
+            c = _lineages.c
+            query = (
+                select(
+                    c.run_id,
+                    c.lineage_id,
+                    c.born_generation,
+                    c.ended_generation,
+                    c.parent_lineage_id,
+                    c.origin,
+                    c.data,
+                )
+                .where(c.run_id == run_id)
+                .order_by(c.lineage_id)
+            )
         else:
             raise ValueError(f"unknown table {table!r}")
         result = self._conn.execution_options(yield_per=_ROW_BATCH).execute(query)
@@ -828,6 +973,38 @@ def _first_line(exc: BaseException) -> str:
     return text.splitlines()[0] if text else type(exc).__name__
 
 
+_SESSION_PREFIX = "evoplat "
+"""Postgres ``application_name`` of evoplat's sessions: this prefix and the process's tag."""
+
+
+def _session_name(tag: str) -> str:
+    """The ``application_name`` of the sessions of the process ``tag`` (at most 63 bytes)."""
+    return (_SESSION_PREFIX + tag).encode()[:63].decode(errors="ignore")
+
+
+def _tag() -> str:
+    """``host:pid:start`` of this process, as lease owners begin (see evoplat.driver)."""
+    import socket
+
+    import psutil
+
+    pid = os.getpid()
+    return f"{socket.gethostname()}:{pid}:{psutil.Process(pid).create_time():.2f}"
+
+
+_IDLE_WRITE_TIMEOUT = "SET LOCAL idle_in_transaction_session_timeout = '15s'"
+"""Postgres ends a write transaction (other than a generation's: a pipeline, to which the
+timeout does not apply) that is left idle for 15 s: a driver stopped (SIGSTOP, a hung host) in
+the middle of one would otherwise hold its rows' locks for ever, and ``FOR UPDATE SKIP LOCKED``
+claims would skip those runs even after their leases expired. evoplat's write transactions are
+never idle for long."""
+
+
+def _or_fail(update: str) -> str:
+    """``update`` as a statement that raises unless it changed exactly one row."""
+    return f"WITH advanced AS ({update} RETURNING 1) SELECT 1 / (SELECT count(*) FROM advanced)"
+
+
 def _hot_sql(p: str) -> dict[str, str]:
     """The statements of :meth:`SqlStore.record_generation`, with placeholder ``p``."""
     advance = (
@@ -837,6 +1014,10 @@ def _hot_sql(p: str) -> dict[str, str]:
     return {
         "advance_first": advance + "generation IS NULL",
         "advance": advance + f"generation = {p}",
+        # Postgres: the same, failing the transaction (division by zero) when no row matched,
+        # so that the whole write, its COMMIT included, can be sent in one pipeline.
+        "advance_first_or_fail": _or_fail(advance + "generation IS NULL"),
+        "advance_or_fail": _or_fail(advance + f"generation = {p}"),
         "genomes": (
             "INSERT INTO genomes (run_id, genome_id, local_id, parent_id, lineage_id, "
             "birth_generation, operator, data, metrics) VALUES "
@@ -850,6 +1031,12 @@ def _hot_sql(p: str) -> dict[str, str]:
         "failure": (
             "INSERT INTO evaluation_failures (run_id, generation, genome_id, attempt, worker, "
             f"error, created_at) VALUES ({p}, {p}, {p}, {p}, {p}, {p}, {p})"
+        ),
+        "lineage": (
+            "INSERT INTO lineages (run_id, lineage_id, born_generation, ended_generation, "
+            f"parent_lineage_id, origin, data) VALUES ({p}, {p}, {p}, {p}, {p}, {p}, {p}) "
+            "ON CONFLICT (run_id, lineage_id) DO UPDATE SET "
+            "ended_generation = excluded.ended_generation, data = excluded.data"
         ),
         "checkpoint": (
             f"INSERT INTO checkpoints (run_id, generation, state) VALUES ({p}, {p}, {p}) "
