@@ -41,6 +41,8 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/grn_eval.py
 	$(BIN)/python benchmarks/grn_experiment.py
 	$(BIN)/python benchmarks/shared_queue.py
+	$(BIN)/python benchmarks/assembly_eval.py
+	$(BIN)/python benchmarks/assembly_scaling.py
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

@@ -10,7 +10,7 @@ import typer
 from typer.core import TyperGroup
 
 from evoplat import __version__
-from evoplat.cli import _db, _evaluate, _export, _reproduce, _run, _status
+from evoplat.cli import _db, _evaluate, _export, _replay, _reproduce, _run, _status
 from evoplat.cli._common import configure_logging, fail, out
 
 try:  # typer >= 0.22 carries its own copy of click
@@ -104,5 +104,6 @@ app.command("status")(_status.status)
 app.command("show")(_status.show)
 app.command("export")(_export.export)
 app.command("evaluate")(_evaluate.evaluate)
+app.command("replay")(_replay.replay)
 app.command("reproduce")(_reproduce.reproduce)
 app.add_typer(_db.app, name="db")

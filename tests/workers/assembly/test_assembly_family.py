@@ -86,8 +86,8 @@ def test_every_simulator_option_is_a_parameter_with_its_code_default() -> None:
     assert p["initial"] == "random"
     assert p["weights"] == p["mutation"] == p["sensor_input"] == "code"
     assert p["steps"] == 1040 and p["dt"] == 0.05 and p["substeps"] == 2
-    text = family.resolve({"sensor_input": "text", "f_p": "best", "steps": 20})
-    assert family.sim_options(text) == SimOptions(tanh_sensors=True, f_p="best", steps=20)
+    text = family.resolve({"sensor_input": "text", "f_p_form": "best", "steps": 20})
+    assert family.sim_options(text) == SimOptions(tanh_sensors=True, f_p_form="best", steps=20)
 
 
 def test_bad_parameters_are_refused() -> None:

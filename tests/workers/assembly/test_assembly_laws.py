@@ -16,6 +16,7 @@ from evoplat_workers.assembly._sensors import (
     luminosity,
     positioning_error,
     proximity,
+    proximity_and_gap,
 )
 from evoplat_workers.assembly._world import (
     PART_ORIENTATIONS,
@@ -72,7 +73,7 @@ def test_cylinder_distance_outside_and_inside() -> None:
     s, q = cylinder_surface(points, centre, axis)
     np.testing.assert_allclose(s, [1.5, 2.0, 5.0, -0.5, -0.5], atol=1e-12)
     np.testing.assert_allclose(
-        q, [[0, 2.5, 0], [5, 0, 0], [5, 2.5, 0], [1, 2.5, 0], [5, 0, 1]], atol=1e-12
+        q, np.array([[0, 2.5, 0], [5, 0, 0], [5, 2.5, 0], [1, 2.5, 0], [5, 0, 1]]), atol=1e-12
     )
 
 
@@ -82,8 +83,9 @@ def test_proximity_near_a_part() -> None:
     out = proximity(PART_POS, PART_ROT, pos, rot, sensor_spheres=True)
     assert out[0, 0, 0] == pytest.approx(0.4 / 2)
     # The closest point is at world +x; the robot is turned -90 deg about z, so in its frame
-    # the point is at +y: theta = asin(0) / pi = 0, phi = (atan(+inf) + pi) / 2pi = 0.75.
-    assert out[0, 0, 1] == pytest.approx(0.0, abs=1e-12)
+    # the point is at +y: theta = asin(0) / pi + 0.5 = 0.5,
+    # phi = (atan2(1, 0) + pi) / 2pi = (pi/2 + pi) / 2pi = 0.75.
+    assert out[0, 0, 1] == pytest.approx(0.5, abs=1e-12)
     assert out[0, 0, 2] == pytest.approx(0.75)
     np.testing.assert_allclose(out[0, 1:], [[0.0, 0.5, 0.5]] * 5)
 
@@ -93,8 +95,37 @@ def test_proximity_centre_inside_a_part() -> None:
     pos, rot = far_robots((-10.0, 10.0, 3.0 + 2.2))
     out = proximity(PART_POS, PART_ROT, pos, rot, sensor_spheres=True)
     assert out[0, 0, 0] == pytest.approx((1.0 + 0.3) / 2)
-    # The nearest surface point is straight up (world +z), which the z rotation keeps.
-    assert out[0, 0, 1] == pytest.approx(0.5)
+    # The nearest surface point is straight up (world +z), which the z rotation keeps:
+    # theta = asin(1) / pi + 0.5 = 1; phi = (atan2(0, 0) + pi) / 2pi = 0.5.
+    assert out[0, 0, 1] == pytest.approx(1.0)
+    assert out[0, 0, 2] == pytest.approx(0.5)
+
+
+def test_proximity_angles_cover_the_whole_sphere() -> None:
+    # Robot 1 1.5 from robot 0 along world (-1/2, 1/2, sqrt(2)/2). The robots are turned -90 deg
+    # about z, so a world vector (x, y, z) is (-y, x, z) in their frames: robot 0 sees the
+    # nearest point of robot 1's sensor sphere along (-1/2, -1/2, sqrt(2)/2), robot 1 sees
+    # robot 0's along (1/2, 1/2, -sqrt(2)/2).
+    #   robot 0: theta = asin(sqrt(2)/2) / pi + 0.5 = 1/4 + 1/2 = 0.75,
+    #            phi = (atan2(-1/2, -1/2) + pi) / 2pi = (-3pi/4 + pi) / 2pi = 1/8
+    #            (the spec's atan(y / x) would give (pi/4 + pi) / 2pi = 5/8, the same as robot 1);
+    #   robot 1: theta = -1/4 + 1/2 = 0.25, phi = (pi/4 + pi) / 2pi = 5/8.
+    offset = 1.5 * np.array([-0.5, 0.5, math.sqrt(0.5)])
+    first = (0.0, -50.0, 0.0)
+    sx, sy, sz = (float(v) for v in np.array(first) + offset)
+    second = (sx, sy, sz)
+    pos, rot = robots_at([first, second, (50, 50, 50), (60, 50, 50), (70, 50, 50), (80, 0, 0)])
+    out = proximity(PART_POS, PART_ROT, pos, rot, sensor_spheres=True)
+    np.testing.assert_allclose(out[0, 0], [0.25, 0.75, 1 / 8], atol=1e-12)
+    np.testing.assert_allclose(out[0, 1], [0.25, 0.25, 5 / 8], atol=1e-12)
+    # Along robot-frame -x (world +y) phi = (atan2(0, -1) + pi) / 2pi = 1, along -y (world -x)
+    # (atan2(-1, 0) + pi) / 2pi = 1/4, along +x (world -y) 1/2; theta 1/2 in the plane.
+    for world, phi in (((0.0, 1.5, 0.0), 1.0), ((-1.5, 0.0, 0.0), 0.25), ((0.0, -1.5, 0.0), 0.5)):
+        pos[0, 1] = np.array(first) + np.array(world)
+        out = proximity(PART_POS, PART_ROT, pos, rot, sensor_spheres=True)
+        np.testing.assert_allclose(out[0, 0], [0.25, 0.5, phi], atol=1e-12)
+    # The robots with nothing near read the defaults 0, 0.5, 0.5.
+    np.testing.assert_array_equal(out[0, 2:], [[0.0, 0.5, 0.5]] * 4)
 
 
 def test_proximity_between_robots_with_and_without_sensor_spheres() -> None:
@@ -233,3 +264,28 @@ def test_controller_rejects_bad_connections() -> None:
         Controller((1.0,) * 12, (1.0,) * 12, (-1.0,) * 12, ((11, 0, 1.0),), (), ())
     with pytest.raises(ValueError):
         Controller((1.0,) * 11, (1.0,) * 12, (-1.0,) * 12, (), (), ())
+
+
+def test_proximity_gap_is_the_nearest_surface_distance() -> None:
+    # Robot 0 1.2 in front of part 1's inner face (x = 5): its body surface is 0.95 from the
+    # part; robot 1 1.5 from robot 2 (bodies 1.0 apart); the others far away.
+    pos, rot = robots_at(
+        [
+            (3.8, 10.0, 3.0),
+            (0.0, -50.0, 0.0),
+            (0.0, -48.5, 0.0),
+            (50, 50, 50),
+            (70, 50, 50),
+            (90, 0, 0),
+        ]
+    )
+    for spheres in (True, False):
+        out, gap = proximity_and_gap(PART_POS, PART_ROT, pos, rot, sensor_spheres=spheres)
+        np.testing.assert_array_equal(
+            out, proximity(PART_POS, PART_ROT, pos, rot, sensor_spheres=spheres)
+        )
+        assert gap[0] == pytest.approx(0.95)
+    pos[0, 0] = (4.9, 10.0, 3.0)  # the body overlaps the part by 0.15
+    assert proximity_and_gap(PART_POS, PART_ROT, pos, rot, sensor_spheres=True)[1][0] == (
+        pytest.approx(-0.15)
+    )

@@ -53,7 +53,7 @@ def test_empty_controller_positioning_error_and_fuel() -> None:
             used += 0.05 * force
     assert used > 9.9  # the budget runs out: the test would notice a thruster that never stops
     assert result["f_f"][0] == pytest.approx(6 * (2 - 2 * used / 10), rel=1e-9, abs=1e-9)
-    text = simulate_batch([Controller.empty()], replace(SimOptions(), f_f="text", steps=100))
+    text = simulate_batch([Controller.empty()], replace(SimOptions(), f_f_form="text", steps=100))
     m, used = -1.0, 0.0
     for _ in range(100):
         m = math.tanh(m)
@@ -203,3 +203,61 @@ def test_full_runs_components_are_consistent() -> None:
     assert ((result["f_f"] >= 0) & (result["f_f"] <= 12)).all()
     # Every simulated robot of a random fleet burnt some fuel.
     assert (result["f_f"] < 12).all()
+
+
+def test_skipped_pybullet_calls_do_not_change_results(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The shortcuts (no getAABB for far pairs, no velocity reads where no contact is possible)
+    give bit-identical results to asking PyBullet every time."""
+    import evoplat_workers.assembly._simulate as simulate
+
+    controllers = [random_controller(s) for s in (14, 17, 21, 29)] + [Controller.empty()]
+    options = SimOptions(steps=400)
+    fast = simulate_batch(controllers, options)
+    reads = {"velocity": 0}
+    original = pb.getBaseVelocity
+
+    def counted(*args: object, **kwargs: object) -> object:
+        reads["velocity"] += 1
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(simulate, "_AABB_REACH", math.inf)
+    monkeypatch.setattr(simulate, "_CONTACT_SLACK", math.inf)
+    monkeypatch.setattr(pb, "getBaseVelocity", counted)
+    slow = simulate_batch(controllers, options)
+    assert reads["velocity"] == 8 * len(controllers) * options.steps  # every body, every step
+    for key in fast:
+        np.testing.assert_array_equal(fast[key], slow[key], err_msg=key)
+    # The worlds were not trivial: there were collisions and welds.
+    assert (fast["v_max"] > 0).sum() >= 2
+    assert fast["f_a"].sum() > 0
+
+
+def test_a_broken_speed_bound_falls_back_to_reading_every_velocity(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import evoplat_workers.assembly._simulate as simulate
+
+    controllers = [random_controller(s) for s in (14, 17)]
+    options = SimOptions(steps=300)
+    honest = simulate_batch(controllers, options)
+    honest_trace = simulate_trace(controllers[1], options)
+    monkeypatch.setattr(simulate, "_CONTACT_SLACK", -math.inf)  # never thinks a contact possible
+    broken = simulate_batch(controllers, options)
+    broken_trace = simulate_trace(controllers[1], options)
+    assert (honest["v_max"] > 0).all()
+    for key in honest:
+        np.testing.assert_array_equal(honest[key], broken[key], err_msg=key)
+    assert honest_trace.keys() == broken_trace.keys()
+    for key in honest_trace:
+        np.testing.assert_array_equal(honest_trace[key], broken_trace[key], err_msg=key)
+
+
+def test_a_client_forgets_what_ran_in_it_before() -> None:
+    """Each evaluation rebuilds its world: a world that welded and collided leaves nothing
+    behind for the next evaluation in the same client."""
+    busy, quiet = random_controller(1), random_controller(2)
+    first = simulate_batch([quiet], SHORT)
+    simulate_batch([busy, busy], SimOptions(steps=300))
+    again = simulate_batch([quiet], SHORT)
+    for key in first:
+        assert first[key][0] == again[key][0], key

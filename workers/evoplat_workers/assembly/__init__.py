@@ -19,7 +19,8 @@ controller is never simulated again because alpha changed.
   ``SimOptions`` (positioning error, thruster direction, light output, adhesion test, tether
   sensor, and the F_P / F_L / F_X / F_F variants), each with its [code] value as default.
 
-Importing this package does not import pybullet; ``evaluate_batch`` does.
+Importing this package does not import pybullet; ``evaluate_batch`` and ``replay_page`` (the
+page ``evoplat replay`` writes, built in ``_replay``) do.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ from typing import Any, ClassVar, get_type_hints
 
 import numpy as np
 
-from evoplat.families import Family, MetricSpec, Params, ParamSpec, RandomStream
+from evoplat.families import Family, MetricSpec, Params, ParamSpec, RandomStream, Scaffolding
 from evoplat_workers.assembly import _genome, _options, _variation
 from evoplat_workers.assembly._coefficients import (
     coefficients_from_json,
@@ -40,6 +41,7 @@ from evoplat_workers.assembly._coefficients import (
 )
 from evoplat_workers.assembly._ctrnn import Controller
 from evoplat_workers.assembly._options import SimOptions
+from evoplat_workers.assembly._scaffolding import AssemblyScaffolding
 
 __all__ = [
     "AssemblyFamily",
@@ -63,10 +65,10 @@ _SIM_HELP: dict[str, str] = {
     "light_output": "light sensor: code ln(l/l0) + 1, or text ln(l/l0) saturated at 1/R^2",
     "adhesion_test": "weld on aabb bounding-box overlap [code] or contact [text]",
     "tether_sensor_holds": "tension sensor keeps its last value while the tether is off [code]",
-    "f_p": "F_P: final max(0, 375 - E_p(final)) [code] or best E_p(0) - min E_p [text]",
-    "f_l": "F_L: code sum of mean max(L + 2, 0), text sum of mean L",
-    "f_x": "F_X: code sum of mean (1 - depth), text sum of mean depth",
-    "f_f": "F_F: code sum of (2 - 2 used/10), text sum of (1 - used/10)",
+    "f_p_form": "F_P: final max(0, 375 - E_p(final)) [code] or best E_p(0) - min E_p [text]",
+    "f_l_form": "F_L: code sum of mean max(L + 2, 0), text sum of mean L",
+    "f_x_form": "F_X: code sum of mean (1 - depth), text sum of mean depth",
+    "f_f_form": "F_F: code sum of (2 - 2 used/10), text sum of (1 - used/10)",
 }
 
 # Options exposed under another name: tanh_sensors is the ``sensor_input`` choice.
@@ -201,6 +203,19 @@ class AssemblyFamily(Family[Controller]):
         }
         out["connections"] = connections
         return out
+
+    def scaffolding(self, params: Params) -> Scaffolding:
+        """F_P is the goal; F_S combines the components with a lineage's coefficients."""
+        return AssemblyScaffolding()
+
+    def replay_page(self, genome: Controller, params: Params, title: str) -> str:
+        """The simulation of ``genome`` as one offline HTML page: a 3-D animation of the parts,
+        robots, tethers and welds, and E_p and the fitness components over time
+        (``_replay``)."""
+        # Imported here: plotly and pybullet are needed only for a replay.
+        from evoplat_workers.assembly._replay import replay_page
+
+        return replay_page(genome, self.sim_options(params), title)
 
     def summarize(
         self, front: Sequence[Controller], params: Params, best: Controller | None = None

@@ -119,6 +119,8 @@ class ControllerBatch:
         # that world's sum only by adding exact zeros (x + 0.0 * v == x for finite v), so the
         # result does not depend on the batch.
         self._sources = [j for j in range(NEURONS) if self.weights[:, j, :].any()]
+        # (W, 1, 12) weight rows of those sources, sliced once.
+        self._rows = [np.ascontiguousarray(self.weights[:, None, j, :]) for j in self._sources]
 
     def step(self, sensors: np.ndarray, *, tanh_sensors: bool = False) -> np.ndarray:
         """Advance one control step.
@@ -131,14 +133,15 @@ class ControllerBatch:
             (W, robots, 6) the motor neurons' new values.
         """
         inputs = np.tanh(np.ascontiguousarray(sensors)) if tanh_sensors else sensors
-        total = np.zeros_like(self.state)
-        for j in self._sources:
+        state = self.state
+        total = np.zeros_like(state)
+        for j, row in zip(self._sources, self._rows, strict=True):
             if j < SENSORS:
-                value = inputs[:, :, j : j + 1]
+                total += inputs[:, :, j : j + 1] * row
             elif j == BIAS:
-                value = np.ones_like(inputs[:, :, :1])
+                total += row  # the bias neuron's value is 1: 1.0 * w == w exactly
             else:
-                value = self.state[:, :, j - FIRST_HIDDEN : j - FIRST_HIDDEN + 1]
-            total = total + value * self.weights[:, None, j, :]
-        self.state = np.tanh(np.ascontiguousarray(self.alpha * self.state + self.tau * total))
+                k = j - FIRST_HIDDEN
+                total += state[:, :, k : k + 1] * row
+        self.state = np.tanh(np.ascontiguousarray(self.alpha * state + self.tau * total))
         return self.state[:, :, HIDDEN:]

@@ -10,10 +10,10 @@ _CHOICES: dict[str, tuple[str, ...]] = {
     "thruster_direction": ("start-position", "body-axis"),
     "light_output": ("code", "text"),
     "adhesion_test": ("aabb", "contact"),
-    "f_p": ("final", "best"),
-    "f_l": ("code", "text"),
-    "f_x": ("code", "text"),
-    "f_f": ("code", "text"),
+    "f_p_form": ("final", "best"),
+    "f_l_form": ("code", "text"),
+    "f_x_form": ("code", "text"),
+    "f_f_form": ("code", "text"),
 }
 
 
@@ -36,10 +36,11 @@ class SimOptions:
         adhesion_test: "aabb" bounding-box overlap ([code]) or "contact" ([text]).
         tether_sensor_holds: the tension sensor keeps its last value while the tether is off
             ([code]); otherwise it reads 0.
-        f_p: "final" max(0, 375 - E_p(final)) ([code]) or "best" E_p(0) - min_t E_p(t) ([text]).
-        f_l: "code" sum of mean max(L + 2, 0) or "text" sum of mean L.
-        f_x: "code" sum of mean (1 - depth) or "text" sum of mean depth.
-        f_f: "code" sum of (2 - 2 used/10) or "text" sum of (1 - used/10).
+        f_p_form: "final" max(0, 375 - E_p(final)) ([code]) or "best" E_p(0) - min_t E_p(t)
+            ([text]).
+        f_l_form: "code" sum of mean max(L + 2, 0) or "text" sum of mean L.
+        f_x_form: "code" sum of mean (1 - depth) or "text" sum of mean depth.
+        f_f_form: "code" sum of (2 - 2 used/10) or "text" sum of (1 - used/10).
     """
 
     steps: int = 1040
@@ -53,10 +54,10 @@ class SimOptions:
     light_output: str = "code"
     adhesion_test: str = "aabb"
     tether_sensor_holds: bool = True
-    f_p: str = "final"
-    f_l: str = "code"
-    f_x: str = "code"
-    f_f: str = "code"
+    f_p_form: str = "final"
+    f_l_form: str = "code"
+    f_x_form: str = "code"
+    f_f_form: str = "code"
 
     def __post_init__(self) -> None:
         for name, allowed in _CHOICES.items():

@@ -6,10 +6,23 @@ its client and rebuilds the world, so what ran before in a client cannot matter.
 CTRNN and the actuator laws are numpy operations across all worlds; only reading the state,
 applying forces, welds and stepping are per-world PyBullet calls.
 
+Speed (results are bit-identical to asking PyBullet everything every step; a test checks it):
+only non-zero forces and torques are applied; getAABB is asked only for robot-part pairs whose
+centres are close enough for their boxes to overlap (``_AABB_REACH``); the velocities before a
+step are read only in worlds where a contact is possible in that step, judged from a bound on
+every body's speed and the smallest surface gap (``_CONTACT_SLACK``). The velocities serve only
+the contacts reported after the step, and should a contact be reported in a world whose
+velocities were not read, the batch is simulated again reading every velocity: the bound can
+cost time, never change a result (it is not airtight: a contact that comes and goes within the
+first substep leaves no contact point yet changes the velocities; no fallback happened in about
+150 random full evaluations). The world is rebuilt for each evaluation (about 3 ms per world, a
+few per cent of an evaluation) rather than restored with saveState/restoreState.
+
 Per control step: read the state -> sensors -> CTRNN -> actuators (thrust, wheels, tether forces,
-welds made or destroyed) -> read the velocities -> step (``substeps`` physics steps) -> collect
-the contacts (the collision speed uses the velocities read before the step; the contact list
-also serves the [text] adhesion test of the next step).
+welds made or destroyed) -> read the velocities (where a contact is possible, see above) ->
+step (``substeps`` physics steps) -> collect the contacts (the collision speed uses the
+velocities read before the step; the contact list also serves the [text] adhesion test of the
+next step).
 
 Choices this module makes where the spec is silent:
 - Sensors are read at the start of each of the 1040 steps; F_L and F_X average those 1040
@@ -35,10 +48,14 @@ Choices this module makes where the spec is silent:
   [code] | False, it reads 0 [text-like alternative; the spec marks only the [code] behaviour].
 - ``sensor_spheres``: True, robots see each other's sensor spheres (within centre distance 2.0)
   [code] | False, only the robot bodies.
-- ``f_p``: "final" max(0, 375 - E_p(final)) [code] | "best" E_p(0) - min_t E_p(t) [text].
-- ``f_l``: "code" sum_robots mean_t max(L + 2, 0) | "text" sum_robots mean_t L.
-- ``f_x``: "code" sum_robots mean_t (1 - depth) | "text" sum_robots mean_t depth.
-- ``f_f``: "code" sum_robots (2 - 2 used/10) | "text" sum_robots (1 - used/10).
+- ``f_p_form``: "final" max(0, 375 - E_p(final)) [code] | "best" E_p(0) - min_t E_p(t) [text].
+- ``f_l_form``: "code" sum_robots mean_t max(L + 2, 0) | "text" sum_robots mean_t L.
+- ``f_x_form``: "code" sum_robots mean_t (1 - depth) | "text" sum_robots mean_t depth.
+- ``f_f_form``: "code" sum_robots (2 - 2 used/10) | "text" sum_robots (1 - used/10).
+Notes (no option): the proximity angles. The spec's theta formula lies in [-0.5, 0.5]; evoplat
+adds 0.5 so that it lies in [0, 1] with the default 0.5: theta = asin(u_z) / pi + 0.5. The spec's
+phi = (atan(y / x) + pi) / (2 pi) would lie in [0.25, 0.75] and read opposite directions alike;
+evoplat uses atan2(y, x), so that phi covers [0, 1] (default 0.5) as "scaled to [0, 1]" says.
 Not [code]/[text] but options too: ``steps`` (1040), ``dt`` (0.05), ``substeps`` (2), ``ccd``
 (continuous collision detection for the robots, on).
 """
@@ -47,6 +64,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from itertools import chain
 from typing import Any
 
 import numpy as np
@@ -62,13 +80,14 @@ from evoplat_workers.assembly._sensors import (
     light_positions,
     luminosity,
     positioning_error,
-    proximity,
+    proximity_and_gap,
 )
 from evoplat_workers.assembly._world import (
     PART_IDS,
     PARTS,
     ROBOT_COLOURS,
     ROBOT_IDS,
+    ROBOT_MASS,
     ROBOT_POSITIONS,
     ROBOTS,
     build,
@@ -95,10 +114,20 @@ COMPONENTS = (
 V_LIMIT = 10.0
 EP_START = 375.0
 WELD_FORCE = 1e9
-_A = np.array([0, 2, 4])
-_B = np.array([1, 3, 5])
+_A = slice(0, None, 2)  # robots 0, 2, 4: the first of each pair
+_B = slice(1, None, 2)
 _PAIR_OF_ROBOT = np.array([0, 0, 1, 1, 2, 2])
 _BODIES = (*PART_IDS, *ROBOT_IDS)
+# No world axis separates a robot's centre from a part's by more than this while their
+# bounding boxes (getAABB) overlap: a part's box reaches at most the half-diagonal of its
+# bounding box, sqrt(2.5^2 + 2.5^2 + 5^2) = 6.12, from its centre (Bullet's btCylinderShape
+# box, margin included), a robot's 0.25 (measured: 5.54 and 0.25); 7.0 leaves a margin.
+_AABB_REACH = 7.0
+# Every point of a part is within this of its centre (the half-diagonal of its bounding box,
+# sqrt(2.5^2 + 2.5^2 + 5^2) = 6.12, rounded up).
+_PART_REACH = 6.2
+# Added to the distance two bodies can close in one step before a contact is thought possible.
+_CONTACT_SLACK = 0.5
 
 
 def thruster_directions(kind: str) -> np.ndarray:
@@ -114,7 +143,10 @@ def simulate_batch(controllers: Sequence[Controller], options: SimOptions) -> di
     """Simulate each controller's fleet once; one float64 array per component (COMPONENTS)."""
     if not controllers:
         return {name: np.zeros(0) for name in COMPONENTS}
-    return _simulate(controllers, options, None)
+    try:
+        return _simulate(controllers, options, None)
+    except _BoundViolated:
+        return _simulate(controllers, options, None, shortcuts=False)
 
 
 def simulate_trace(controller: Controller, options: SimOptions) -> dict[str, np.ndarray]:
@@ -123,33 +155,60 @@ def simulate_trace(controller: Controller, options: SimOptions) -> dict[str, np.
     Keys: ``part_position`` (T+1, 2, 3), ``part_orientation`` (T+1, 2, 4) quaternions xyzw,
     ``robot_position`` (T+1, 6, 3), ``robot_orientation`` (T+1, 6, 4), ``ep`` (T+1,),
     ``tether_on`` (T, 3), ``welded`` (T, 6, 2) (after the step's adhesion), ``fuel_used`` (T, 6),
-    ``v_max`` (T,) running maximum, ``f_l`` and ``f_x`` (T,) running values of those components,
-    and every component of ``simulate_batch`` as a 0-d array.
+    ``v_max_t`` (T,) running maximum, ``f_l_t`` and ``f_x_t`` (T,) running values of those
+    components, and every component of ``simulate_batch`` as a 0-d array under its own name.
     """
     trace: dict[str, list[Any]] = {}
-    result = _simulate([controller], options, trace)
+    try:
+        result = _simulate([controller], options, trace)
+    except _BoundViolated:
+        trace.clear()
+        result = _simulate([controller], options, trace, shortcuts=False)
     out = {k: np.asarray(v) for k, v in trace.items()}
     out.update({k: np.asarray(v[0]) for k, v in result.items()})
     return out
 
 
 def _read_state(ids: list[int]) -> tuple[np.ndarray, np.ndarray]:
-    pos = np.empty((len(ids), len(_BODIES), 3))
-    orn = np.empty((len(ids), len(_BODIES), 4))
-    for w, client in enumerate(ids):
-        for b in _BODIES:
-            p, q = pb.getBasePositionAndOrientation(b, physicsClientId=client)
-            pos[w, b] = p
-            orn[w, b] = q
-    return pos, orn
+    """(W, 8, 3) positions and (W, 8, 4) orientations of every body."""
+    get = pb.getBasePositionAndOrientation
+    states = [get(b, physicsClientId=client) for client in ids for b in _BODIES]
+    count = len(states)
+    flat = chain.from_iterable
+    pos = np.fromiter(flat(state[0] for state in states), np.float64, 3 * count)
+    orn = np.fromiter(flat(state[1] for state in states), np.float64, 4 * count)
+    return pos.reshape(len(ids), len(_BODIES), 3), orn.reshape(len(ids), len(_BODIES), 4)
+
+
+def _surface_speed(states: list[Any]) -> float:
+    """The largest surface speed of the bodies: |v| + |omega| _PART_REACH for a part, |v| for a
+    robot (a sphere's spin does not move its surface relative to its centre)."""
+    robot = 0.0  # the largest squared robot speed
+    for v, _ in states[PARTS:]:
+        robot = max(robot, v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    fastest = math.sqrt(robot)
+    for v, omega in states[:PARTS]:
+        speed = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]) + _PART_REACH * math.sqrt(
+            omega[0] * omega[0] + omega[1] * omega[1] + omega[2] * omega[2]
+        )
+        fastest = max(fastest, speed)
+    return fastest
 
 
 def _overlap(a: tuple[Any, Any], b: tuple[Any, Any]) -> bool:
     return all(a[0][i] <= b[1][i] and b[0][i] <= a[1][i] for i in range(3))
 
 
+class _BoundViolated(Exception):
+    """A contact where the speed bound said none was possible (its velocities were not read)."""
+
+
 def _simulate(
-    controllers: Sequence[Controller], options: SimOptions, trace: dict[str, list[Any]] | None
+    controllers: Sequence[Controller],
+    options: SimOptions,
+    trace: dict[str, list[Any]] | None,
+    *,
+    shortcuts: bool = True,
 ) -> dict[str, np.ndarray]:
     count = len(controllers)
     steps, dt = options.steps, options.dt
@@ -159,11 +218,14 @@ def _simulate(
     net = ControllerBatch(controllers, ROBOTS)
     offsets = light_offsets()
     directions = thruster_directions(options.thruster_direction)
+    # rotate(R, d) for the fixed body-frame directions: R[..., :, i] * d_i summed as rotate does.
+    d0, d1, d2 = (np.ascontiguousarray(directions[:, i : i + 1]) for i in range(3))
     text_light = options.light_output == "text"
     used = np.zeros((count, ROBOTS))
     wheel = np.zeros((count, ROBOTS, 3))
     tension = np.zeros((count, 3))
     welds: list[dict[tuple[int, int], int]] = [{} for _ in range(count)]
+    welded = np.zeros((count, ROBOTS, PARTS), dtype=bool)  # the welds, as an array
     ever = np.zeros((count, ROBOTS), dtype=bool)
     v_max = [0.0] * count
     touching: list[set[tuple[int, int]]] = [set() for _ in range(count)]
@@ -172,17 +234,23 @@ def _simulate(
     ep = np.zeros((count, steps + 1))
     l0: np.ndarray | None = None
     length_prev: np.ndarray | None = None
+    bound = np.zeros(count)  # every body is at rest at the start
+    known = np.ones(count, dtype=bool)
+    apply_force, apply_torque = pb.applyExternalForce, pb.applyExternalTorque
+    get_velocity, step, get_contacts = pb.getBaseVelocity, pb.stepSimulation, pb.getContactPoints
+    world_frame = pb.WORLD_FRAME
     for t in range(steps + 1):
         pos, orn = _read_state(ids)
-        part_pos, part_rot = pos[:, :PARTS], rotation_matrices(orn[:, :PARTS])
-        robot_pos, robot_rot = pos[:, PARTS:], rotation_matrices(orn[:, PARTS:])
+        rot = rotation_matrices(orn)  # elementwise: the same numbers as per body
+        part_pos, part_rot = pos[:, :PARTS], rot[:, :PARTS]
+        robot_pos, robot_rot = pos[:, PARTS:], rot[:, PARTS:]
         lights = light_positions(part_pos, part_rot, offsets)
         ep[:, t] = positioning_error(lights, squared=options.positioning_error == "squared")
         if trace is not None:
             _record(trace, pos, orn, ep[0, t])
         if t == steps:
             break
-        prox = proximity(
+        prox, clearance = proximity_and_gap(
             part_pos, part_rot, robot_pos, robot_rot, sensor_spheres=options.sensor_spheres
         )
         lum = luminosity(lights, robot_pos, ROBOT_COLOURS, text=text_light)
@@ -192,81 +260,147 @@ def _simulate(
         sensors = np.empty((count, ROBOTS, 10))
         sensors[..., 0:3] = prox
         sensors[..., 3] = light
-        for w in range(count):
-            for r in range(ROBOTS):
-                sensors[w, r, 4] = sum(1 for key in welds[w] if key[0] == r)
+        sensors[..., 4] = welded.sum(axis=2)
         sensors[..., 5:8] = wheel / WHEEL_BUDGET
         sensors[..., 8] = 1.0 - 2.0 * used / FUEL_BUDGET
         sensors[..., 9] = tension[:, _PAIR_OF_ROBOT] / 50.0
-        light_sum += light if options.f_l == "text" else np.maximum(light + 2.0, 0.0)
-        prox_sum += prox[..., 0] if options.f_x == "text" else 1.0 - prox[..., 0]
+        light_sum += light if options.f_l_form == "text" else np.maximum(light + 2.0, 0.0)
+        prox_sum += prox[..., 0] if options.f_x_form == "text" else 1.0 - prox[..., 0]
 
         motors = net.step(sensors, tanh_sensors=options.tanh_sensors)
         force, used = thrust_law(np.ascontiguousarray(motors[..., 0]), used, dt)
         torque, wheel = wheel_law(np.ascontiguousarray(motors[..., 1:4]), wheel, dt)
         diff = robot_pos[:, _B] - robot_pos[:, _A]
-        length = np.sqrt(np.sum(diff * diff, axis=-1))
+        length = np.sqrt(np.add.reduce(diff * diff, axis=-1))
         if length_prev is None:
             length_prev = length
         pull, on = tether_tension(motors[:, _A, 5], motors[:, _B, 5], length, length_prev)
         length_prev = length
         tension = np.where(on, pull, tension) if options.tether_sensor_holds else pull
-        forces = force[..., None] * rotate(robot_rot, np.broadcast_to(directions, robot_pos.shape))
-        unit = diff / length[..., None]
-        forces[:, _A] += pull[..., None] * unit
-        forces[:, _B] -= pull[..., None] * unit
+        along = robot_rot[..., :, 0] * d0 + robot_rot[..., :, 1] * d1 + robot_rot[..., :, 2] * d2
+        forces = force[..., None] * along
+        tug = pull[..., None] * (diff / length[..., None])
+        forces[:, _A] += tug
+        forces[:, _B] -= tug
         torques = rotate(robot_rot, torque)
         adhesive = motors[..., 4] > 0
 
+        # Only the PyBullet calls that do something: a force or torque that is not zero, and the
+        # adhesion of worlds where a weld may be made or destroyed (the order of the calls within
+        # a world is unchanged, so the constraint ids and the solver's order are too).
+        push: list[list[bool]] = (
+            np.not_equal(force, 0) | np.not_equal(pull[:, _PAIR_OF_ROBOT], 0)
+        ).tolist()
+        twist: list[list[bool]] = np.asarray(torque.any(axis=2)).tolist()
+        forces_l, torques_l, robot_pos_l = forces.tolist(), torques.tolist(), robot_pos.tolist()
+        candidate: np.ndarray | None = None
+        if adhesive.any():
+            candidate = adhesive[..., None] & ~welded
+            if options.adhesion_test == "aabb":
+                # Pairs whose bounding boxes cannot overlap (see _AABB_REACH): no getAABB.
+                gap = np.abs(robot_pos[:, :, None, :] - part_pos[:, None, :, :]).max(axis=3)
+                if shortcuts:
+                    candidate &= ~(gap > _AABB_REACH)
+            adhere = candidate.any(axis=2) | (~adhesive & welded.any(axis=2))
+        else:
+            adhere = np.asarray(welded.any(axis=2))
+        adhere_l: list[bool] = np.asarray(adhere.any(axis=1)).tolist()
+        # Where no contact is possible in this step, the velocities before it are not needed.
+        # ``bound`` is an upper bound on the speed of every body's surface (a part's |v| plus
+        # |omega| times _PART_REACH, a robot's |v|), valid while ``known``; without contacts or
+        # welds only the applied forces change it, by at most |F| dt / m per step. Two bodies
+        # whose surfaces are ``gap`` apart cannot meet within the step if
+        # gap > 2 * 2 (bound + kick) dt + _CONTACT_SLACK (twice the largest relative
+        # displacement, plus far more than Bullet's contact thresholds and margins).
+        diff_parts = part_pos[:, 0] - part_pos[:, 1]
+        part_gap = np.sqrt(np.add.reduce(diff_parts * diff_parts, axis=-1)) - 2 * _PART_REACH
+        kick = np.sqrt(np.add.reduce(forces * forces, axis=-1)).max(axis=1) * (dt / ROBOT_MASS)
+        reach = 4.0 * (bound + kick) * dt + _CONTACT_SLACK
+        apart = np.minimum(clearance, part_gap) > reach  # False for NaN: then read
+        need_l: list[bool] = (~(known & apart) if shortcuts else np.ones(count, bool)).tolist()
+        bound += kick
+        kick_l: list[float] = kick.tolist()
         for w, client in enumerate(ids):
+            push_w, twist_w = push[w], twist[w]
             for r in range(ROBOTS):
-                body = ROBOT_IDS[r]
-                if force[w, r] != 0 or (on[w, _PAIR_OF_ROBOT[r]] and pull[w, _PAIR_OF_ROBOT[r]]):
-                    pb.applyExternalForce(
-                        body,
+                if push_w[r]:
+                    apply_force(
+                        ROBOT_IDS[r],
                         -1,
-                        forces[w, r].tolist(),
-                        robot_pos[w, r].tolist(),
-                        pb.WORLD_FRAME,
+                        forces_l[w][r],
+                        robot_pos_l[w][r],
+                        world_frame,
                         physicsClientId=client,
                     )
-                if torque[w, r].any():
-                    pb.applyExternalTorque(
-                        body, -1, torques[w, r].tolist(), pb.WORLD_FRAME, physicsClientId=client
+                if twist_w[r]:
+                    apply_torque(
+                        ROBOT_IDS[r], -1, torques_l[w][r], world_frame, physicsClientId=client
                     )
-            _adhesion(client, welds[w], adhesive[w], pos[w], orn[w], touching[w], options)
-            for key in welds[w]:
-                ever[w, key[0]] = True
-            velocity = [pb.getBaseVelocity(b, physicsClientId=client)[0] for b in _BODIES]
-            pb.stepSimulation(physicsClientId=client)
-            touching[w] = set()
-            for contact in pb.getContactPoints(physicsClientId=client):
-                a, b = sorted((contact[1], contact[2]))
-                if (a, b) in touching[w]:
+            if adhere_l[w]:
+                _adhesion(
+                    client,
+                    welds[w],
+                    adhesive[w],
+                    pos[w],
+                    orn[w],
+                    touching[w],
+                    options,
+                    np.zeros((ROBOTS, PARTS), dtype=bool) if candidate is None else candidate[w],
+                )
+                welded[w] = False
+                for r, p in welds[w]:
+                    welded[w, r, p] = True
+            read = need_l[w] or bool(welds[w])
+            if read:
+                states = [get_velocity(b, physicsClientId=client) for b in _BODIES]
+                velocity = [state[0] for state in states]
+            step(physicsClientId=client)
+            contacts = get_contacts(physicsClientId=client)
+            if not contacts:
+                if touching[w]:
+                    touching[w] = set()
+                if welds[w]:
+                    known[w] = False  # the welds' constraint forces changed the velocities
+                elif read:
+                    bound[w] = _surface_speed(states) + kick_l[w]
+                    known[w] = True
+                continue
+            if not read:
+                raise _BoundViolated
+            known[w] = False
+            touching[w] = seen = set()
+            for contact in contacts:
+                a, b = contact[1], contact[2]
+                if a > b:
+                    a, b = b, a
+                if (a, b) in seen:
                     continue
-                touching[w].add((a, b))
-                if a < PARTS <= b and (b - PARTS, a) in welds[w]:
+                seen.add((a, b))
+                if a < PARTS <= b and welded[w, b - PARTS, a]:
                     continue
                 va, vb = velocity[a], velocity[b]
-                speed = math.sqrt(sum((va[i] - vb[i]) ** 2 for i in range(3)))
-                v_max[w] = max(v_max[w], speed)
+                speed = math.sqrt(
+                    (va[0] - vb[0]) ** 2 + (va[1] - vb[1]) ** 2 + (va[2] - vb[2]) ** 2
+                )
+                if speed > v_max[w]:
+                    v_max[w] = speed
+        ever |= welded.any(axis=2)
         if trace is not None:
             trace.setdefault("tether_on", []).append(on[0].copy())
-            welded = np.zeros((ROBOTS, PARTS), dtype=bool)
-            for r, p in welds[0]:
-                welded[r, p] = True
-            trace.setdefault("welded", []).append(welded)
+            trace.setdefault("welded", []).append(welded[0].copy())
             trace.setdefault("fuel_used", []).append(used[0].copy())
-            trace.setdefault("v_max", []).append(v_max[0])
-            trace.setdefault("f_l", []).append(_robot_sum(light_sum / (t + 1))[0])
-            trace.setdefault("f_x", []).append(_robot_sum(prox_sum / (t + 1))[0])
+            trace.setdefault("v_max_t", []).append(v_max[0])
+            trace.setdefault("f_l_t", []).append(_robot_sum(light_sum / (t + 1))[0])
+            trace.setdefault("f_x_t", []).append(_robot_sum(prox_sum / (t + 1))[0])
 
     v = np.array(v_max)
-    if options.f_p == "final":
+    if options.f_p_form == "final":
         ungated = np.maximum(0.0, EP_START - ep[:, -1])
     else:
         ungated = ep[:, 0] - ep.min(axis=1)
-    fuel = 2.0 - 2.0 * used / FUEL_BUDGET if options.f_f == "code" else 1.0 - used / FUEL_BUDGET
+    fuel = (
+        2.0 - 2.0 * used / FUEL_BUDGET if options.f_f_form == "code" else 1.0 - used / FUEL_BUDGET
+    )
     return {
         "f_p": np.where(v < V_LIMIT, ungated, 0.0),
         "f_p_ungated": ungated,
@@ -305,8 +439,14 @@ def _adhesion(
     orn: np.ndarray,
     touching: set[tuple[int, int]],
     options: SimOptions,
+    candidate: np.ndarray | None = None,
 ) -> None:
-    """Make the welds of robots whose adhesive is on and destroy those of robots whose is off."""
+    """Make the welds of robots whose adhesive is on and destroy those of robots whose is off.
+
+    ``candidate`` (6, 2), if given, marks the (robot, part) pairs that may be welded now; the
+    others are skipped without asking PyBullet (the caller has shown that they cannot pass the
+    test). The order of the PyBullet calls is the same either way.
+    """
     boxes: dict[int, Any] = {}
     for r in range(ROBOTS):
         robot = ROBOT_IDS[r]
@@ -318,7 +458,7 @@ def _adhesion(
                     pb.setCollisionFilterPair(p, robot, -1, -1, 1, physicsClientId=client)
             continue
         for p in PART_IDS:
-            if (r, p) in welds:
+            if (r, p) in welds or (candidate is not None and not candidate[r, p]):
                 continue
             if options.adhesion_test == "aabb":
                 for body in (p, robot):

@@ -1,0 +1,113 @@
+"""``replay GENOME_ID``: simulate a recorded genome again and write it as one HTML page."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from evoplat.cli._common import DbOption, cli_errors, fail, open_db, out
+from evoplat.families import decode_stored, load_family
+from evoplat.records import GenomeRecord, RunRecord
+
+
+@cli_errors
+def replay(
+    genome_id: Annotated[
+        int,
+        typer.Argument(
+            help="The genome's id in its run (see: evoplat show RUN_ID, or an export).", min=0
+        ),
+    ],
+    out_path: Annotated[
+        Path | None,
+        typer.Option(
+            "--out",
+            help="The HTML file to write (default: replay-run<RUN>-genome<GENOME>.html here). "
+            "Its directory must exist; an existing file is replaced.",
+            show_default=False,
+        ),
+    ] = None,
+    run_id: Annotated[
+        int | None,
+        typer.Option(
+            "--run",
+            help="The run the genome belongs to; needed when the database holds more than one.",
+            show_default=False,
+        ),
+    ] = None,
+    db: DbOption = None,
+) -> None:
+    """Simulate a recorded genome again and write one self-contained HTML page (it opens
+    offline): an animation of the simulation and its fitness over time.
+
+    Only families with a replay have one (today: assembly).
+    """
+    if out_path is not None:
+        _check_out(out_path)
+    store = open_db(db, initialize=False)
+    try:
+        with store.snapshot() as reader:
+            if run_id is None:
+                runs = reader.runs()
+                if not runs:
+                    raise fail(f"no runs in {store.url} (start one with: evoplat run JOB.toml)")
+                if len(runs) > 1:
+                    raise fail(
+                        f"{store.url} holds {len(runs)} runs and genome ids are per run: give "
+                        "--run RUN_ID (see: evoplat status)"
+                    )
+                run = runs[0]
+            else:
+                run = reader.run(run_id)
+            record = reader.genomes(run.id, [genome_id])[0]
+    finally:
+        store.close()
+    family = load_family(run.params["family"]["name"])
+    fparams = family.resolve({k: v for k, v in run.params["family"].items() if k != "name"})
+    genome = decode_stored(
+        family, record.data, fparams, url=store.url, run_id=run.id, genome_id=record.genome_id
+    )
+    path = out_path or Path(f"replay-run{run.id}-genome{record.genome_id}.html")
+    _check_out(path)
+    page = family.replay_page(genome, fparams, _title(run, record))
+    if page is None:
+        raise fail(f"family {family.name} has no replay (run {run.id}); only assembly has one")
+    _write_atomically(path, page)
+    recorded = ", ".join(f"{k}={v:.10g}" for k, v in record.metrics.items())
+    out.print(
+        f"wrote {path} ({os.path.getsize(path) / 1e6:.1f} MB): run {run.id}, genome "
+        f"{record.genome_id}; recorded {recorded}",
+        markup=False,
+    )
+
+
+def _title(run: RunRecord, record: GenomeRecord) -> str:
+    return (
+        f"{run.experiment}: run {run.id}, genome {record.genome_id} "
+        f"(generation {record.birth_generation}, {record.operator})"
+    )
+
+
+def _check_out(path: Path) -> None:
+    """Refuse an --out that cannot be written, before anything is simulated."""
+    folder = path.parent if str(path.parent) else Path(".")
+    if not folder.is_dir():
+        raise fail(f"--out {path}: the directory {folder} does not exist")
+    if path.is_dir():
+        raise fail(f"--out {path}: is a directory (give a file name, e.g. {path / 'replay.html'})")
+
+
+def _write_atomically(path: Path, text: str) -> None:
+    """Write ``text`` to a temporary file beside ``path`` and rename it into place, so that a
+    failed or interrupted replay never leaves a partial page."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(tmp, "w", encoding="utf-8") as handle:  # the umask's permissions
+            handle.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise

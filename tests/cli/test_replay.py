@@ -1,0 +1,149 @@
+"""``evoplat replay``: a recorded assembly genome simulated again, as one offline HTML page."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from evoplat.cli import app
+
+from conftest import write_job
+
+runner = CliRunner()
+
+ASSEMBLY_JOB = """
+[experiment]
+name = "tiny-assembly"
+seed = 5
+generations = 2
+
+[family]
+name = "assembly"
+
+[algorithm]
+name = "age-pareto"
+population = 4
+"""
+
+ARROWBOT_JOB = """
+[experiment]
+name = "tiny-arrowbot"
+seed = 5
+generations = 1
+
+[family]
+name = "arrowbot"
+segments = 3
+
+[algorithm]
+name = "stochastic-pareto"
+population = 4
+"""
+
+
+def cli(*args: str) -> tuple[int, str, str]:
+    result = runner.invoke(app, list(args))
+    return result.exit_code, result.stdout, result.stderr
+
+
+@pytest.fixture(scope="module")
+def assembly_db(tmp_path_factory: pytest.TempPathFactory) -> str:
+    """A database with one tiny assembly run (20 steps, population 4, generations 0..2)."""
+    folder = tmp_path_factory.mktemp("replay")
+    db = str(folder / "runs.db")
+    job = write_job(folder, ASSEMBLY_JOB)
+    code, _, err = cli(
+        "run", str(job), "--db", db, "--inline", "--quiet", "--set", "family.steps=20"
+    )
+    assert code == 0, err
+    return db
+
+
+def test_replay_writes_one_self_contained_page(assembly_db: str, tmp_path: Path) -> None:
+    page = tmp_path / "replay.html"
+    code, out, err = cli("replay", "3", "--out", str(page), "--db", assembly_db)
+    assert code == 0, err
+    assert str(page) in out and "run 1, genome 3" in out
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["replay.html"]  # no temporary left
+    text = page.read_text(encoding="utf-8")
+    assert text.startswith("<!DOCTYPE html>") and text.rstrip().endswith("</html>")
+    # plotly.js is embedded: the page opens offline and loads nothing.
+    assert re.search(r"plotly\.js v\d", text)
+    assert not re.search(r"<script[^>]*\bsrc\s*=", text, re.IGNORECASE)
+    assert "Plotly.addFrames" in text
+    # 20 steps drawn every 5th: states 0, 5, 10, 15, 20, each a frame and a slider step.
+    for state in (0, 5, 10, 15, 20):
+        assert f'"name":"{state}"' in text
+    assert '"name":"25"' not in text
+    for trace in ("part 1", "part 2", "robots", "tether on", "tether off", "weld", "E_p"):
+        assert trace in text
+    assert "tiny-assembly: run 1, genome 3" in text
+    # Every fitness component is drawn over time (none is left to the final-values table).
+    assert "Not drawn over time" not in text
+    # Replaying again replaces the page.
+    code, _, err = cli("replay", "3", "--run", "1", "--out", str(page), "--db", assembly_db)
+    assert code == 0, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["replay.html"]
+
+
+def test_replay_without_out_writes_beside(
+    assembly_db: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    code, _, err = cli("replay", "0", "--db", assembly_db)
+    assert code == 0, err
+    assert (tmp_path / "replay-run1-genome0.html").is_file()
+
+
+def _one_line_error(code: int, out: str, err: str, *needles: str) -> None:
+    assert code != 0 and not out
+    assert err.startswith("error: ") and err.count("\n") == 1, err
+    for needle in needles:
+        assert needle in err, err
+
+
+def test_bad_input_is_one_line_and_writes_nothing(assembly_db: str, tmp_path: Path) -> None:
+    page = tmp_path / "x.html"
+    args = ("--out", str(page), "--db", assembly_db)
+    _one_line_error(*cli("replay", "999", *args), "run 1 has no genome 999")
+    _one_line_error(*cli("replay", "0", "--run", "7", *args), "no run 7")
+    _one_line_error(*cli("replay", "three", *args), "genome_id", "integer")
+    missing = tmp_path / "nowhere" / "x.html"
+    _one_line_error(
+        *cli("replay", "0", "--out", str(missing), "--db", assembly_db), "does not exist"
+    )
+    _one_line_error(*cli("replay", "0", "--out", str(tmp_path), "--db", assembly_db), "directory")
+    _one_line_error(
+        *cli("replay", "0", "--out", str(page), "--db", str(tmp_path / "none.db")), "no database"
+    )
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_other_families_and_several_runs(tmp_path: Path) -> None:
+    db = str(tmp_path / "two.db")
+    jobs = ((ARROWBOT_JOB, "a.toml", ()), (ASSEMBLY_JOB, "b.toml", ("--set", "family.steps=20")))
+    for body, name, extra in jobs:
+        job = write_job(tmp_path, body, name)
+        code, _, err = cli("run", str(job), "--db", db, "--inline", "--quiet", *extra)
+        assert code == 0, err
+    page = tmp_path / "out" / "x.html"
+    page.parent.mkdir()
+    _one_line_error(*cli("replay", "0", "--out", str(page), "--db", db), "--run RUN_ID", "2 runs")
+    _one_line_error(
+        *cli("replay", "0", "--run", "1", "--out", str(page), "--db", db),
+        "family arrowbot has no replay",
+    )
+    assert list(page.parent.iterdir()) == []
+    code, _, err = cli("replay", "0", "--run", "2", "--out", str(page), "--db", db)
+    assert code == 0, err
+    assert page.is_file()
+
+
+def test_replay_is_listed_and_has_help() -> None:
+    code, out, _ = cli("--help")
+    assert code == 0 and "replay" in out
+    code, out, _ = cli("replay", "--help")
+    assert code == 0 and "--out" in out and "--run" in out and "offline" in out
