@@ -8,11 +8,11 @@ driver's runs are taken over.
    than about twice as fast as one.
 2. Takeover: two drivers share a 16-run queue (`--lease-seconds 5`), one holding 8 runs
    (`--max-held 8`), the other the other 8 with room for 8 more (`--max-held 16`; a driver with
-   room looks for claimable runs every 5 s). The first is killed with SIGKILL (same host:
-   recognised as dead at once) or stopped with SIGSTOP (hung, or on another host: only its
-   lease expiring frees its runs). Measured from the kill, or from the hung driver's lease
-   expiry, to the first generation that the survivor records for one of the first's runs
-   (the survivor resumes each from its checkpoint).
+   room looks for claimable runs every half lease, here 2.5 s). The first is killed with
+   SIGKILL (same host: recognised as dead at once) or stopped with SIGSTOP (hung, or on another
+   host: only its lease expiring frees its runs). Measured from the kill, or from the hung
+   driver's lease expiry, to the first generation that the survivor records for one of the
+   first's runs (the survivor resumes each from its checkpoint).
 
 Run: .venv/bin/python benchmarks/shared_queue.py   (needs the Postgres at 127.0.0.1:5432)
 """
@@ -214,8 +214,8 @@ def main() -> None:
             claim, first = takeover(long_job, how)
             print(f"{what}: claimed {claim:.2f} s, first new generation {first:.2f} s")
         print(
-            "(a driver with room looks for claimable runs every 5 s; the first generation then "
-            "waits for the survivor's segments in flight to be written)"
+            "(a driver with room looks for claimable runs every 5 s or half lease, here 2.5 s; "
+            "the first generation then waits for the survivor's segments in flight to be written)"
         )
 
 
