@@ -71,7 +71,11 @@ def make_plan(
         per_task = max(1, min(MAX_RUNS_PER_TASK, math.ceil(runs / (2 * workers))))
         gens = generations_for(task_seconds, generation_seconds * per_task)
         return Plan("segment", generation_seconds, per_task, gens, 1)
-    spread = max(1, math.ceil(population / workers))
+    # Every worker needs a chunk of the generations in flight: the runs' generations are
+    # evaluated at the same time, so with many runs a chunk can hold more of one run's genomes
+    # (a batch of worlds shares the per-call costs) and still leave no worker idle. One run
+    # alone is split over all workers. A chunk never spans two runs.
+    spread = max(1, min(population, math.ceil(population * max(1, runs) / workers)))
     if not math.isfinite(generation_seconds):  # unmeasured: one chunk per worker
         return Plan("generation", generation_seconds, 1, 1, spread)
     per_genome = generation_seconds / max(1, population)

@@ -72,9 +72,11 @@ class RayExecutor(Executor):
     def __init__(self, address: str | None = None, num_cpus: int | None = None):
         self._owns = False
         self._refs: dict[int, Any] = {}
+        if address:
+            # Checked even when this process already has a Ray: an address that does not
+            # answer is an error, not a reason to use whatever Ray is at hand.
+            _check_reachable(address)
         if not ray.is_initialized():
-            if address:
-                _check_reachable(address)
             try:
                 if address:
                     ray.init(address=address, logging_level=logging.WARNING, log_to_driver=False)
