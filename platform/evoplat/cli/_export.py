@@ -42,7 +42,7 @@ def export(
     db: DbOption = None,
     fmt: Annotated[Format, typer.Option("--format", help="File format.")] = Format.parquet,
 ) -> None:
-    """Write runs, generations, genomes, population and fronts of an experiment.
+    """Write runs, generations, genomes, population, fronts and lineages of an experiment.
 
     Files are written to a temporary directory next to the target and moved into place only
     when all are complete, so a failed export leaves nothing half-written.
