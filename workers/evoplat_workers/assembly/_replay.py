@@ -46,6 +46,9 @@ __all__ = ["ReplayData", "replay_data", "replay_figures", "replay_page"]
 EVERY = 5
 """Draw every 5th control step (and the last state): 209 frames for 1040 steps."""
 
+VIEW_RADIUS = 30.0
+"""Robots farther than this from the parts' mean position are left out of the view's ranges."""
+
 EP_START = 375.0
 V_LIMIT = 10.0
 _RING = 24  # segments of a cylinder's rim
@@ -152,9 +155,14 @@ def replay_data(
     )
     components["f_f"] = fuel.sum(axis=1)
     final = {k: float(v) for k, v in trace.items() if np.ndim(v) == 0}
-    everything = np.concatenate(
-        [trace["robot_position"].reshape(-1, 3), trace["part_position"].reshape(-1, 3)]
-    )
+    # The view holds the parts all run long and the robots while they stay near the work: a
+    # robot that flies off (zero gravity, a stuck thruster) leaves the view rather than
+    # shrinking the assembly to a dot. (Zoom out to follow it.)
+    parts = trace["part_position"].reshape(-1, 3)
+    robots = trace["robot_position"].reshape(-1, 3)
+    centre = parts.mean(axis=0)
+    near = robots[np.linalg.norm(robots - centre, axis=1) <= VIEW_RADIUS]
+    everything = np.concatenate([parts, near])
     margin = PART_LENGTH / 2 + PART_RADIUS
     bounds = np.stack([everything.min(axis=0) - margin, everything.max(axis=0) + margin], 1)
     return ReplayData(
