@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
-import os
 import secrets
 import socket
 from dataclasses import dataclass
 
 import psutil
+
+from evoplat._process import process_tag, this_process
 
 
 @dataclass(frozen=True)
@@ -21,13 +22,10 @@ class Owner:
 
     @classmethod
     def this_process(cls) -> Owner:
-        pid = os.getpid()
-        return cls(
-            socket.gethostname(), pid, psutil.Process(pid).create_time(), secrets.token_hex(4)
-        )
+        return cls(*this_process(), secrets.token_hex(4))
 
     def __str__(self) -> str:
-        return f"{self.host}:{self.pid}:{self.started:.2f}:{self.nonce}"
+        return f"{process_tag(self.host, self.pid, self.started)}:{self.nonce}"
 
     @classmethod
     def parse(cls, text: str) -> Owner | None:

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import logging
-import os
 import threading
 import time
 from collections.abc import Iterator, Sequence
@@ -38,6 +37,7 @@ from sqlalchemy import (
 from sqlalchemy.exc import IntegrityError, OperationalError
 from sqlalchemy.pool import QueuePool
 
+from evoplat._process import process_tag, tag_of_owner, this_process
 from evoplat.errors import (
     DatabaseUnavailableError,
     InputError,
@@ -169,7 +169,10 @@ class SqlStore(Store):
             pool_pre_ping=True,
             # The tag names this process as a lease owner does (host:pid:start), so that a
             # driver taking over an expired lease can end the sessions of a hung holder.
-            connect_args={"connect_timeout": 10, "application_name": _session_name(_tag())},
+            connect_args={
+                "connect_timeout": 10,
+                "application_name": _session_name(process_tag(*this_process())),
+            },
         )
 
         @event.listens_for(engine, "connect")
@@ -462,7 +465,7 @@ class SqlStore(Store):
         ]
         freed: set[int] = set()
         for holder in sorted({holder for _, holder in stuck}):
-            tag = _session_name(holder.rsplit(":", 1)[0])
+            tag = _session_name(tag_of_owner(holder))
             ended = conn.execute(
                 text(
                     "SELECT count(pg_terminate_backend(pid)) FROM pg_stat_activity "
@@ -514,6 +517,16 @@ class SqlStore(Store):
             return set(conn.execute(select(_runs.c.id).where(held)).scalars())
 
     def record_generation(self, owner: str, record: GenerationRecord, lease_seconds: float) -> None:
+        try:
+            self._write_generation(owner, record, lease_seconds)
+        except DatabaseUnavailableError:
+            # The connection went away mid-write (e.g. another driver ended the sessions of
+            # this one, whose lease on some run had expired): if this run is still ours and
+            # the generation not written, write it again on a new connection.
+            if self._still_ours_after_lost_connection(owner, record.run_id, record.generation):
+                self._write_generation(owner, record, lease_seconds)
+
+    def _write_generation(self, owner: str, record: GenerationRecord, lease_seconds: float) -> None:
         # The hot path: thousands of generations a minute across runs. It uses the DBAPI
         # cursor directly (bound parameters throughout) because SQLAlchemy's per-statement
         # machinery would cost more than the writes themselves.
@@ -552,34 +565,6 @@ class SqlStore(Store):
             )
             for ln in record.lineages
         ]
-        try:
-            self._write_generation(
-                owner, run_id, g, update_params, genome_rows, generation_row, checkpoint_row,
-                failure_rows, lineage_rows,
-            )  # fmt: skip
-        except DatabaseUnavailableError:
-            # The connection went away mid-write (e.g. another driver ended the sessions of
-            # this one, whose lease on some run had expired): if this run is still ours and
-            # the generation not written, write it again on a new connection.
-            if not self._still_ours_after_lost_connection(owner, run_id, g):
-                return
-            self._write_generation(
-                owner, run_id, g, update_params, genome_rows, generation_row, checkpoint_row,
-                failure_rows, lineage_rows,
-            )  # fmt: skip
-
-    def _write_generation(
-        self,
-        owner: str,
-        run_id: int,
-        g: int,
-        update_params: tuple[Any, ...],
-        genome_rows: list[tuple[Any, ...]],
-        generation_row: tuple[Any, ...],
-        checkpoint_row: tuple[Any, ...],
-        failure_rows: list[tuple[Any, ...]],
-        lineage_rows: list[tuple[Any, ...]],
-    ) -> None:
         sql = self._sql
         advance = sql["advance_first" if g == 0 else "advance"]
         with self._hot_transaction() as cursor:
@@ -651,44 +636,27 @@ class SqlStore(Store):
         committed all the same, ``True`` if the run is still ours and the generation is not
         written. Raises :class:`LeaseLostError` if the run is no longer ours, and
         :class:`DatabaseUnavailableError` if the database cannot be reached to tell."""
-        with self._read() as conn:
-            row = conn.execute(
-                select(_runs.c.status, _runs.c.lease_owner, _runs.c.generation).where(
-                    _runs.c.id == run_id
-                )
-            ).first()
-        if row is not None and row.lease_owner == owner and row.status == "running":
-            if row.generation == generation:
-                return False
-            if (row.generation is None and generation == 0) or row.generation == generation - 1:
-                return True
-        problem = self._lease_problem(owner, run_id, generation)
+        row = self._lease_row(run_id)
+        held = row is not None and row.lease_owner == owner and row.status == "running"
+        if held and row.generation == generation:
+            return False
+        problem = _lease_problem_of(row, owner, run_id, generation)
         if problem is not None:
             raise problem from None
         return True
 
     def _lease_problem(self, owner: str, run_id: int, generation: int) -> LeaseLostError | None:
         """Why ``owner`` may not write ``generation`` of the run (``None``: it may)."""
+        return _lease_problem_of(self._lease_row(run_id), owner, run_id, generation)
+
+    def _lease_row(self, run_id: int) -> Any:
+        """The run's status, lease owner and recorded generation (``None``: no such run)."""
         with self._read() as conn:
-            row = conn.execute(
+            return conn.execute(
                 select(_runs.c.status, _runs.c.lease_owner, _runs.c.generation).where(
                     _runs.c.id == run_id
                 )
             ).first()
-        if row is None:
-            return LeaseLostError(f"run {run_id} does not exist")
-        if row.lease_owner != owner or row.status != "running":
-            return LeaseLostError(
-                f"run {run_id} is no longer held by this driver (status {row.status}, "
-                f"held by {row.lease_owner or 'nobody'})"
-            )
-        expected = 0 if row.generation is None else row.generation + 1
-        if generation == expected:
-            return None
-        return LeaseLostError(
-            f"run {run_id}: generation {generation} does not follow the recorded generation "
-            f"{row.generation}"
-        )
 
     def _set_final(self, owner: str, run_id: int, status: str, error: str | None) -> None:
         now = time.time()
@@ -982,22 +950,30 @@ def _session_name(tag: str) -> str:
     return (_SESSION_PREFIX + tag).encode()[:63].decode(errors="ignore")
 
 
-def _tag() -> str:
-    """``host:pid:start`` of this process, as lease owners begin (see evoplat.driver)."""
-    import socket
-
-    import psutil
-
-    pid = os.getpid()
-    return f"{socket.gethostname()}:{pid}:{psutil.Process(pid).create_time():.2f}"
-
-
 _IDLE_WRITE_TIMEOUT = "SET LOCAL idle_in_transaction_session_timeout = '15s'"
 """Postgres ends a write transaction (other than a generation's: a pipeline, to which the
 timeout does not apply) that is left idle for 15 s: a driver stopped (SIGSTOP, a hung host) in
 the middle of one would otherwise hold its rows' locks for ever, and ``FOR UPDATE SKIP LOCKED``
 claims would skip those runs even after their leases expired. evoplat's write transactions are
 never idle for long."""
+
+
+def _lease_problem_of(row: Any, owner: str, run_id: int, generation: int) -> LeaseLostError | None:
+    """Why ``owner`` may not write ``generation`` of a run whose lease row is ``row``."""
+    if row is None:
+        return LeaseLostError(f"run {run_id} does not exist")
+    if row.lease_owner != owner or row.status != "running":
+        return LeaseLostError(
+            f"run {run_id} is no longer held by this driver (status {row.status}, "
+            f"held by {row.lease_owner or 'nobody'})"
+        )
+    expected = 0 if row.generation is None else row.generation + 1
+    if generation == expected:
+        return None
+    return LeaseLostError(
+        f"run {run_id}: generation {generation} does not follow the recorded generation "
+        f"{row.generation}"
+    )
 
 
 def _or_fail(update: str) -> str:
