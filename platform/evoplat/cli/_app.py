@@ -11,12 +11,8 @@ from typer.core import TyperGroup
 
 from evoplat import __version__
 from evoplat.cli import _db, _evaluate, _export, _replay, _reproduce, _run, _status
+from evoplat.cli._click import click_exceptions
 from evoplat.cli._common import configure_logging, fail, out
-
-try:  # typer >= 0.22 carries its own copy of click
-    from typer._click import exceptions as click_exceptions
-except ImportError:  # pragma: no cover - older typer uses click itself
-    from click import exceptions as click_exceptions  # type: ignore[no-redef]
 
 # `evoplat` or `evoplat db` without a command shows the help (click >= 8.2 raises this for it).
 _NO_ARGS_IS_HELP: Any = getattr(click_exceptions, "NoArgsIsHelpError", ())

@@ -17,14 +17,10 @@ from typing import Annotated, Any, ParamSpec, TypeVar
 import typer
 from rich.console import Console
 
+from evoplat.cli._click import click_exceptions
 from evoplat.errors import EvoplatError, InputError
 from evoplat.store import SqlStore, open_store, resolve_url, sqlite_path
 from evoplat.store._url import ENV_VAR, mask_secrets, mask_url
-
-try:  # typer >= 0.22 carries its own copy of click
-    from typer._click import exceptions as click_exceptions
-except ImportError:  # pragma: no cover - older typer uses click itself
-    from click import exceptions as click_exceptions  # type: ignore[no-redef]
 
 P = ParamSpec("P")
 R = TypeVar("R")
