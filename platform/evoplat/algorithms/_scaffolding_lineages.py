@@ -137,6 +137,7 @@ class ScaffoldingLineages(Algorithm):
         self._pending: list[Individual] = []
         self._keep: list[Individual] = []
         self._changed: list[int] = []  # lineages born or ended this generation
+        self._scaffolded: dict[int, float] = {}  # genome id -> F_S
 
     # -- construction and state ------------------------------------------------------------
 
@@ -292,6 +293,10 @@ class ScaffoldingLineages(Algorithm):
         self._population = population
         self._elite = list(elite)
         self._pending, self._keep, self._changed = [], [], []
+        kept = self._scaffolded
+        self._scaffolded = {
+            m.genome_id: kept[m.genome_id] for m in population if m.genome_id in kept
+        }
         self._generation += 1
         self._rng.boundary()
         return outcome
@@ -411,9 +416,14 @@ class ScaffoldingLineages(Algorithm):
         return float((member.metrics or {})[self._scaffolding.primary])
 
     def _fitness(self, member: Individual) -> float:
-        assert member.lineage_id is not None
-        coefficients = self._lineages[member.lineage_id]["coefficients"]
-        return float(self._scaffolding.scaffolded(member.metrics or {}, coefficients))
+        """F_S, computed once per genome: a genome's lineage, and so its coefficients, never
+        change (selection asks for it once per child made)."""
+        value = self._scaffolded.get(member.genome_id)
+        if value is None:
+            coefficients = self._lineages[_lineage(member)]["coefficients"]
+            value = float(self._scaffolding.scaffolded(member.metrics or {}, coefficients))
+            self._scaffolded[member.genome_id] = value
+        return value
 
 
 def _lineage(member: Individual) -> int:
