@@ -3,8 +3,15 @@
 It makes every draw and id of the spec in order with numpy's legacy RandomState, in plain
 Python loops, and writes the original's files: ``evs.ini`` and ``bestIndividual<seed>.log``
 (header lines, then ``generation score id morphology... controller...`` per generation, the
-score printed with the original's ``afpr``). Evaluation uses evoplat's Arrowbot evaluator,
-whose bit-exactness is tested on its own (tests/workers/arrowbot/test_evaluate.py).
+score printed with the original's ``afpr``), and ``paretoFront_gen<G>.log`` every few
+generations.
+
+It is not an independent check: it shares the spec's reading with the code it tests, and it
+evaluates with evoplat's own Arrowbot evaluator. The ground truth is the original server's logs
+in ``../shared/original-runs`` (tests/reproduce/test_original_runs.py replays them). This
+stand-in is kept only for what those logs do not cover: stochastic fronts (P_CC < 1, the n(n-1)
+draws per front and the empty-front retry), sparse starts, jump mutation, morphology mutation
+with P_mm > 0 and N != 3. Its evaluator is the one the original logs pin down bit for bit.
 """
 
 from __future__ import annotations
@@ -74,7 +81,8 @@ def emulate(
             nonzero = [j for j, v in enumerate(w) if v != 0]
             if u < 0.09999999999999998:
                 if zeros:
-                    w[zeros[r(len(zeros))]] = [-1, 1][r(2)]
+                    position = zeros[r(len(zeros))]  # the position first, then the sign (§3)
+                    w[position] = [-1, 1][r(2)]
                     break
             elif u < 0.19999999999999996:
                 if nonzero:

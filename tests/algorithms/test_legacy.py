@@ -172,7 +172,8 @@ def test_golden_first_draws_and_ids_of_a_tiny_run() -> None:
                 nonzero = [j for j, v in enumerate(w) if v != 0]
                 if r < 0.09999999999999998:
                     if zeros:
-                        w[zeros[words.r(len(zeros))]] = words.s()
+                        position = zeros[words.r(len(zeros))]  # the position, then the sign
+                        w[position] = words.s()
                         break
                 elif r < 0.19999999999999996:
                     if nonzero:

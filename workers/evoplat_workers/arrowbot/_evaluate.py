@@ -60,10 +60,14 @@ def evaluate_batch(genomes: Sequence[ArrowbotGenome], params: Params) -> dict[st
     squared = pointing_errors(final, n).reshape(count, n)
     if params["error_form"] == "mean-log":
         logs = np.array([_log10(v) for v in squared.ravel().tolist()]).reshape(count, n)
-        error = logs[:, 0].copy()
-        for k in range(1, n):
-            error += logs[:, k]
-        error /= n
+        # The original summed the evaluations v_k = -log10 E_k from 0, ((0 + v_0) + v_1) + ...,
+        # and its error is -(sum / N). Negation is exact, so only the sign of a zero result
+        # depends on this order: with every E_k = 1 the original's evaluation is +0.0.
+        evaluation = np.zeros(count)
+        for k in range(n):
+            evaluation += -logs[:, k]
+        evaluation /= n
+        error = -evaluation
     else:
         mean = squared[:, 0].copy()
         for k in range(1, n):

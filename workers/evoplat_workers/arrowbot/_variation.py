@@ -88,7 +88,9 @@ def mutate_controller(
         if r < t_insert:
             if not zeros:
                 continue
-            w[zeros[rng.below(len(zeros))]] = (-1, 1)[rng.below(2)]
+            position = zeros[rng.below(len(zeros))]
+            sign = (-1, 1)[rng.below(2)]
+            w[position] = sign
             return tuple(w), "controller-insert"
         if r < t_delete:
             if not has_nonzero:
