@@ -12,6 +12,9 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+SHARED = Path(os.environ.get("EVOPLAT_SHARED") or ROOT.parent / "shared")
+"""The project's shared folder (specs, the original servers' logs): beside the checkout, as CI
+lays it out, or wherever ``EVOPLAT_SHARED`` says."""
 POSTGRES_ENV = "EVOPLAT_TEST_POSTGRES_URL"
 
 

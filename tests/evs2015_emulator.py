@@ -3,8 +3,14 @@
 Every draw and id of the spec, in order, with numpy's legacy RandomState in plain Python
 loops; the fitness is computed here too, with plain lists. It writes the server's files: a
 ``config.ini``, ``bestIndividual<seed>.log`` (``generation score id weights...`` for
-generations 1..G, the score as Python 2 printed it: 12 significant digits) and, every
+generations 0..G, the score as Python 2 printed it: 12 significant digits) and, every
 ``population_period`` generations, ``population_gen<G>.log`` (the whole sorted population).
+
+It is not an independent check: it shares the spec's reading with the code it tests. The ground
+truth is the original server's log in ``../shared/original-runs/grn`` (a P&CC run, random start,
+N = 10; tests/reproduce/test_original_runs.py replays it). This stand-in is kept for what that
+log does not cover: P&TSM, sparse starts, other N and insert/delete ratios, logged populations
+and the 2015 numpy's 12-digit scores.
 """
 
 from __future__ import annotations
@@ -147,7 +153,9 @@ def emulate(
         pop.append(Net(own, v))
     evaluate(pop)
     pop.sort(key=lambda x: x.score)
-    lines = []
+    # Generation 0 is logged too (the original log in ../shared/original-runs/grn has it).
+    best = pop[-1]
+    lines = [f"0 {py2(best.score)} {best.id} " + " ".join(map(str, best.v))]
     for g in range(1, generations + 1):
         front = front_of(pop)
         new = list(front)

@@ -1,9 +1,10 @@
-"""`evoplat reproduce` against logs of an independently written stand-in of the original
-server (tests/evs_emulator.py), and the replay job in jobs/."""
+"""`evoplat reproduce` of configurations the original logs in ../shared do not cover, against
+logs of a stand-in of the original server (tests/evs_emulator.py, which says what it is and is
+not good for); bad input; the replay job in jobs/. The original logs themselves are replayed in
+test_original_runs.py."""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import pytest
@@ -11,13 +12,16 @@ from typer.testing import CliRunner
 
 from evoplat.cli import app
 from evoplat.jobs import expand, load_job
-from evoplat.reproduce import read_best_log, read_ini
 
-from conftest import ROOT
+from conftest import ROOT, SHARED
 from evs_emulator import emulate
 
 runner = CliRunner()
+ARROWBOT = SHARED / "original-runs" / "arrowbot" / "N3_seed13575928_pmm0.0_random_pcc1"
+ARROWBOT_LOG = ARROWBOT / "bestIndividual13575928.log"
 
+# What the shipped original run (N = 3, P_mm = 0, P_CC = 1, dense, move) does not exercise:
+# morphology moves and jumps (P_mm > 0), stochastic fronts (P_CC < 1), sparse starts, N = 2.
 CASES = [
     {"seed": 46900213, "p_cc": 1.0, "move": True, "sparse": False},
     {"seed": 13575928, "p_cc": 0.5, "move": True, "sparse": True},
@@ -37,48 +41,16 @@ def test_replays_the_original_generation_for_generation(tmp_path: Path, case: di
     assert "and 17 logged Pareto fronts" in result.stdout
 
 
-def test_reports_the_first_generation_that_differs(tmp_path: Path) -> None:
-    log, ini = emulate(tmp_path, seed=99, generations=40, p_cc=0.5)
-    lines = log.read_text().splitlines()
-    index = next(i for i, line in enumerate(lines) if line.startswith("23 "))
-    parts = lines[index].split()
-    parts[2] = str(int(parts[2]) + 1)
-    lines[index] = " ".join(parts)
-    log.write_text("\n".join(lines) + "\n")
-    result = runner.invoke(
-        app, ["reproduce", str(log), str(ini), "--db", str(tmp_path / "r.db"), "--json"]
-    )
-    assert result.exit_code == 1
-    report = json.loads(result.stdout)
-    assert report["match"] is False and report["first_difference"]["generation"] == 23
-
-
-def test_reports_a_front_that_differs(tmp_path: Path) -> None:
-    log, ini = emulate(tmp_path, seed=12, generations=30, p_cc=1.0, front_period=1)
-    generation, front = next(
-        (g, f)
-        for g in range(31)
-        if len((f := tmp_path / f"paretoFront_gen{g}.log").read_text().splitlines()) > 2
-    )
-    lines = front.read_text().splitlines()
-    lines[1], lines[-1] = lines[-1], lines[1]  # the same members in another order
-    front.write_text("\n".join(lines) + "\n")
-    result = runner.invoke(
-        app, ["reproduce", str(log), str(ini), "--db", str(tmp_path / "r.db"), "--json"]
-    )
-    assert result.exit_code == 1
-    report = json.loads(result.stdout)
-    assert report["first_difference"] == {
-        **report["first_difference"],
-        "generation": generation,
-        "what": "Pareto front",
-    }
-
-
 def test_unsupported_configurations_are_one_line(tmp_path: Path) -> None:
-    log, ini = emulate(tmp_path, seed=5, generations=3)
-    ini.write_text(ini.read_text().replace("cluneSimplifiedMorphologyControlIndividuals", "afpo"))
-    result = runner.invoke(app, ["reproduce", str(log), str(ini), "--db", str(tmp_path / "x")])
+    ini = tmp_path / "evs.ini"
+    ini.write_text(
+        (ARROWBOT / "evs.ini")
+        .read_text()
+        .replace("cluneSimplifiedMorphologyControlIndividuals", "afpo")
+    )
+    result = runner.invoke(
+        app, ["reproduce", str(ARROWBOT_LOG), str(ini), "--db", str(tmp_path / "x")]
+    )
     assert result.exit_code == 2 and "evoplat replays the Arrowbot server" in result.stderr
     bad = tmp_path / "bad.log"
     bad.write_text("0 -1.0 3 1 2 x\n")
@@ -86,12 +58,32 @@ def test_unsupported_configurations_are_one_line(tmp_path: Path) -> None:
     assert result.exit_code == 2 and "line 1" in result.stderr
 
 
-def test_files_are_read_as_the_original_wrote_them(tmp_path: Path) -> None:
-    log, ini = emulate(tmp_path, seed=46900213, generations=2)
-    parsed = read_best_log(log)
-    assert parsed.seed == 46900213 and len(parsed.lines) == 3
-    assert parsed.individual_params["compositeClass0"] == "integerVectorSymmetricRangeMutations"
-    assert read_ini(ini)["evolParams"]["logBestIndividual"] == "yes"
+@pytest.mark.parametrize("what", ["empty folder", "not an archive", "missing"])
+def test_fronts_that_cannot_be_read_are_one_line(tmp_path: Path, what: str) -> None:
+    fronts = tmp_path / "fronts"
+    if what == "empty folder":
+        fronts.mkdir()
+        expected = "no paretoFront_gen<G>.log files in it"
+    elif what == "not an archive":
+        fronts.write_text("0.1 3 1 2 3\n")
+        expected = "not a folder or a readable tar archive"
+    else:
+        expected = "no such file or folder"
+    result = runner.invoke(
+        app,
+        [
+            "reproduce",
+            str(ARROWBOT_LOG),
+            str(ARROWBOT / "evs.ini"),
+            "--fronts",
+            str(fronts),
+            "--db",
+            str(tmp_path / "x.db"),
+        ],
+    )
+    assert result.exit_code == 2, result.stdout + result.stderr
+    assert expected in result.stderr and len(result.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "x.db").exists(), "nothing is run before the input is checked"
 
 
 def test_the_fig_3_5_grid_point_0_job_is_a_legacy_replay() -> None:

@@ -1,5 +1,7 @@
-"""`evoplat reproduce` of 2015 GRN server runs, against logs of an independently written
-stand-in (tests/evs2015_emulator.py): P&CC and P&TSM, random and sparse, several sizes."""
+"""`evoplat reproduce` of 2015 GRN server runs the original log in ../shared does not cover,
+against logs of a stand-in of the server (tests/evs2015_emulator.py, which says what it is and
+is not good for): P&CC and P&TSM, random and sparse, several sizes, logged populations. The
+original log itself is replayed in test_original_runs.py."""
 
 from __future__ import annotations
 
@@ -40,7 +42,7 @@ def test_replays_the_2015_server_generation_for_generation(tmp_path: Path, case:
     log, ini = emulate(tmp_path, generations=30, **case)
     code, text = _reproduce(tmp_path, log, ini, "--quiet")
     assert code == 0, text
-    assert "all 30 logged generations match" in text and "6 logged populations" in text
+    assert "all 31 logged generations match" in text and "6 logged populations" in text
 
 
 def test_2015_scores_rounded_to_12_digits_replay_with_score_format_12g(tmp_path: Path) -> None:
@@ -66,17 +68,6 @@ def test_a_population_in_another_order_is_a_difference(tmp_path: Path) -> None:
     # Only the first member that differs is reported: the first line swapped.
     assert difference["member"] == 1 and difference["members"] == [20, 20]
     assert len(difference["original"]) == len(difference["replay"]) == 1
-
-
-def test_a_different_connection_cost_probability_is_caught(tmp_path: Path) -> None:
-    log, ini = emulate(tmp_path, seed=9, generations=30, p=0.25, sparse=False)
-    ini.write_text(
-        ini.read_text().replace(
-            "secondObjectiveProbability = 0.25", "secondObjectiveProbability = 0.3"
-        )
-    )
-    code, text = _reproduce(tmp_path, log, ini, "--quiet")
-    assert code == 1 and "differs" in text, text
 
 
 def test_the_replay_job_is_a_legacy_grn_job(tmp_path: Path) -> None:

@@ -26,10 +26,9 @@ from evoplat.jobs._spec import validate_document
 from evoplat.reproduce import (
     compare_run,
     job_document,
+    logs_for_replay,
     read_best_log,
-    read_front_logs,
     read_ini,
-    read_population_logs,
 )
 
 
@@ -62,8 +61,9 @@ def reproduce(
         Path | None,
         typer.Option(
             "--fronts",
-            help="Folder with the server's paretoFront_gen<G>.log files (default: the log's "
-            "folder, if it has any); their fronts are compared member by member.",
+            help="Folder or tar archive (e.g. paretoFronts.tgz) with the server's "
+            "paretoFront_gen<G>.log files (default: the log's folder, else a paretoFronts.tgz "
+            "beside the log, if there are any); their fronts are compared member by member.",
             show_default=False,
         ),
     ] = None,
@@ -71,9 +71,9 @@ def reproduce(
         Path | None,
         typer.Option(
             "--populations",
-            help="Folder with the server's population[<seed>]_gen<G>.log files (default: the "
-            "log's folder, if it has any); their sorted populations are compared member by "
-            "member.",
+            help="Folder or tar archive with the server's population[<seed>]_gen<G>.log files "
+            "(default: the log's folder, if it has any); their sorted populations are compared "
+            "member by member.",
             show_default=False,
         ),
     ] = None,
@@ -91,10 +91,7 @@ def reproduce(
     """
     log = read_best_log(log_file)
     ini = read_ini(ini_file)
-    front_logs = read_front_logs(fronts if fronts is not None else log_file.parent)
-    population_logs = read_population_logs(
-        populations if populations is not None else log_file.parent
-    )
+    front_logs, population_logs = logs_for_replay(log_file, fronts, populations)
     document = job_document(ini, log, str(ini_file), seed)
     source = f"{ini_file} (replay job)"
     spec = validate_document(apply_overrides(document, set_ or [], source), source)

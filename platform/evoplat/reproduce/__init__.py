@@ -10,9 +10,12 @@ from __future__ import annotations
 
 from evoplat.reproduce._compare import Difference, compare_run
 from evoplat.reproduce._files import (
+    FRONT_ARCHIVE,
     BestLog,
     LoggedGenome,
+    MemberLogs,
     afpr,
+    logs_for_replay,
     read_best_log,
     read_front_logs,
     read_ini,
@@ -21,15 +24,18 @@ from evoplat.reproduce._files import (
 from evoplat.reproduce._translate import Dialect, dialect_of, job_document, logged_values
 
 __all__ = [
+    "FRONT_ARCHIVE",
     "BestLog",
     "Dialect",
     "Difference",
     "LoggedGenome",
+    "MemberLogs",
     "afpr",
     "compare_run",
     "dialect_of",
     "job_document",
     "logged_values",
+    "logs_for_replay",
     "read_best_log",
     "read_front_logs",
     "read_ini",

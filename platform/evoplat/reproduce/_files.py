@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import configparser
 import re
+import tarfile
+import zlib
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 
 from evoplat.errors import InputError
 
@@ -110,48 +113,127 @@ def read_best_log(path: str | Path) -> BestLog:
     return BestLog(str(path), evolver, individual, tuple(lines))
 
 
-_FRONT_FILE = re.compile(r"paretoFront_gen(\d+)\.log$")
-_POPULATION_FILE = re.compile(r"population\d*_gen(\d+)\.log$")
+_FRONT_FILE = re.compile(r"paretoFront_gen(\d+)\.log")
+_POPULATION_FILE = re.compile(r"population\d*_gen(\d+)\.log")
+
+MemberLogs = dict[int, tuple[LoggedGenome, ...]]
+"""generation -> the members a server logged for it, in order."""
 
 
-def read_front_logs(folder: str | Path) -> dict[int, tuple[LoggedGenome, ...]]:
-    """The server's ``paretoFront_gen<G>.log`` files in ``folder`` (written with
-    ``logParetoFrontKeepAllGenerations``): generation -> front members in order."""
-    return _read_member_logs(folder, "paretoFront_gen*.log", _FRONT_FILE)
+def read_front_logs(source: str | Path) -> MemberLogs:
+    """The server's ``paretoFront_gen<G>.log`` files (written with
+    ``logParetoFrontKeepAllGenerations``), from a folder or from a tar archive such as the
+    ``paretoFronts.tgz`` the runs were shipped in: generation -> front members in order.
+
+    Raises:
+        InputError: ``source`` is neither, or a log cannot be read (names file and line).
+    """
+    return _read_member_logs(source, _FRONT_FILE)
 
 
-def read_population_logs(folder: str | Path) -> dict[int, tuple[LoggedGenome, ...]]:
-    """The server's ``population[<seed>]_gen<G>.log`` files: generation -> the whole sorted
-    population."""
-    return _read_member_logs(folder, "population*_gen*.log", _POPULATION_FILE)
+def read_population_logs(source: str | Path) -> MemberLogs:
+    """The server's ``population[<seed>]_gen<G>.log`` files, from a folder or a tar archive:
+    generation -> the whole sorted population."""
+    return _read_member_logs(source, _POPULATION_FILE)
 
 
-def _read_member_logs(
-    folder: str | Path, pattern: str, name: re.Pattern[str]
-) -> dict[int, tuple[LoggedGenome, ...]]:
-    fronts: dict[int, tuple[LoggedGenome, ...]] = {}
-    for path in sorted(Path(folder).glob(pattern)):
-        found = name.search(path.name)
-        if found is None:
+FRONT_ARCHIVE = "paretoFronts.tgz"
+"""The archive a run's front logs were shipped in; looked for beside the best-individual log."""
+
+
+def logs_for_replay(
+    log_path: str | Path, fronts: str | Path | None, populations: str | Path | None
+) -> tuple[MemberLogs, MemberLogs]:
+    """The front and population logs to compare a replay with.
+
+    ``fronts`` and ``populations`` (a folder or an archive) must hold logs of their kind when
+    given. When not, the best-individual log's folder is searched, and for fronts a
+    ``paretoFronts.tgz`` beside it; finding none there means there is nothing to compare.
+
+    Raises:
+        InputError: a given source holds no logs of its kind, or a log cannot be read.
+    """
+    beside = Path(log_path).parent
+    front_logs = _given(fronts, read_front_logs, "paretoFront_gen<G>.log")
+    if front_logs is None:
+        front_logs = read_front_logs(beside)
+        if not front_logs and (beside / FRONT_ARCHIVE).is_file():
+            front_logs = read_front_logs(beside / FRONT_ARCHIVE)
+    population_logs = _given(populations, read_population_logs, "population[<seed>]_gen<G>.log")
+    if population_logs is None:
+        population_logs = read_population_logs(beside)
+    return front_logs, population_logs
+
+
+def _given(
+    source: str | Path | None, read: Callable[[str | Path], MemberLogs], what: str
+) -> MemberLogs | None:
+    if source is None:
+        return None
+    logs = read(source)
+    if not logs:
+        raise InputError(f"{source}: no {what} files in it")
+    return logs
+
+
+def _read_member_logs(source: str | Path, name: re.Pattern[str]) -> MemberLogs:
+    logs: MemberLogs = {}
+    for generation, where, text in _log_files(Path(source), name):
+        if generation in logs:
+            raise InputError(f"{where}: a second log of generation {generation}")
+        logs[generation] = _members(generation, where, text)
+    return logs
+
+
+def _log_files(path: Path, name: re.Pattern[str]) -> Iterator[tuple[int, str, str]]:
+    """(generation, where, text) of every file in a folder or tar archive whose name is
+    ``name``. An archive is read in memory, never unpacked, so its member paths do not
+    matter."""
+    if path.is_dir():
+        for file in sorted(path.iterdir()):
+            found = name.fullmatch(file.name)
+            if found and file.is_file():
+                yield int(found.group(1)), str(file), _text(file.read_bytes(), str(file))
+        return
+    if not path.exists():
+        raise InputError(f"{path}: no such file or folder")
+    try:
+        with tarfile.open(path) as archive:
+            for member in sorted(archive.getmembers(), key=lambda m: m.name):
+                found = name.fullmatch(PurePosixPath(member.name).name)
+                handle = archive.extractfile(member) if found and member.isfile() else None
+                if found and handle is not None:
+                    where = f"{path}:{member.name}"
+                    yield int(found.group(1)), where, _text(handle.read(), where)
+    except (tarfile.TarError, EOFError, zlib.error, OSError) as exc:
+        raise InputError(f"{path}: not a folder or a readable tar archive: {exc}") from None
+
+
+def _text(data: bytes, where: str) -> str:
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError:
+        raise InputError(f"{where}: not a text log") from None
+
+
+def _members(generation: int, where: str, text: str) -> tuple[LoggedGenome, ...]:
+    """The ``score id values...`` lines of one front or population log."""
+    members = []
+    for number, raw in enumerate(text.splitlines(), start=1):
+        line = raw.strip()
+        if not line or line.startswith("#"):
             continue
-        generation = int(found.group(1))
-        members = []
-        for number, raw in enumerate(path.read_text(encoding="utf-8").splitlines(), start=1):
-            line = raw.strip()
-            if not line or line.startswith("#"):
-                continue
-            parts = line.split()
-            try:
-                float(parts[0])
-                members.append(
-                    LoggedGenome(generation, parts[0], int(parts[1]), tuple(_integers(parts[2:])))
-                )
-            except (IndexError, ValueError):
-                raise InputError(
-                    f"{path}: line {number}: expected 'score id values...', got {line[:60]!r}"
-                ) from None
-        fronts[generation] = tuple(members)
-    return fronts
+        parts = line.split()
+        try:
+            float(parts[0])
+            members.append(
+                LoggedGenome(generation, parts[0], int(parts[1]), tuple(_integers(parts[2:])))
+            )
+        except (IndexError, ValueError):
+            raise InputError(
+                f"{where}: line {number}: expected 'score id values...', got {line[:60]!r}"
+            ) from None
+    return tuple(members)
 
 
 def _integers(texts: list[str]) -> list[int]:
