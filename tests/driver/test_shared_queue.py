@@ -118,18 +118,17 @@ def test_four_drivers_one_killed_one_hung(
         hung.send_signal(signal.SIGSTOP)
         hung_runs = {r for r, o in holders(postgres_url).items() if pid_of(o) == str(hung.pid)}
         assert hung_runs
-        # The hung driver's runs go to others once its lease has expired; it is alive.
+        # The hung driver's runs go to others once its lease has expired; it is alive. The
+        # others take them when they have room (each holds at most 2), which can be after some
+        # of their own runs have finished: on a slow machine minutes later. A run the hung
+        # driver no longer holds has been taken over (and maybe finished and released since):
+        # the stopped driver can neither release nor give a run away.
         wait_until(
-            lambda: (
-                all(
-                    pid_of(holders(postgres_url)[r]) not in (str(hung.pid), None) for r in hung_runs
-                )
-                or all(holders(postgres_url)[r] is None for r in hung_runs)
-            ),
-            seconds=60,
+            lambda: all(pid_of(holders(postgres_url)[r]) != str(hung.pid) for r in hung_runs),
+            seconds=900,
         )
         hung.send_signal(signal.SIGCONT)
-        outputs = [d.communicate(timeout=300) for d in drivers]
+        outputs = [d.communicate(timeout=900) for d in drivers]
     finally:
         for d in drivers:  # a stopped driver would hold its database locks for ever
             if d.poll() is None:
