@@ -16,7 +16,9 @@
 from __future__ import annotations
 
 import ast
+import json
 import logging
+import os
 import pickle
 import shutil
 import subprocess
@@ -820,6 +822,39 @@ def test_a_password_with_special_characters_is_masked_in_every_spelling(
     assert "p%40ss" not in logs.text and password not in logs.text
 
 
+@pytest.mark.parametrize(
+    ("url", "shown"),
+    [
+        # an unencoded @ in the password: a URL parser takes "b#Zq9@127.0.0.1" for the host
+        (
+            "postgresql+psycopg://postgres:a@b#Zq9@127.0.0.1:1/x",
+            "postgresql+psycopg://postgres:***@127.0.0.1:1/x",
+        ),
+        (
+            "postgresql+psycopg://postgres:a@b@c#Zq9@127.0.0.1:1/x",
+            "postgresql+psycopg://postgres:***@127.0.0.1:1/x",
+        ),
+        # in the query: SQLAlchemy would connect to a host "b#Zq9" and name it in its error
+        (
+            "postgresql+psycopg://postgres@127.0.0.1:1/x?password=a@b#Zq9",
+            "postgresql+psycopg://postgres@127.0.0.1:1/x?password=***",
+        ),
+    ],
+)
+def test_a_password_with_an_unencoded_at_is_masked_whole_and_the_url_refused(
+    tmp_path: Path, url: str, shown: str, logs: pytest.LogCaptureFixture
+) -> None:
+    for verbosity in ([], ["-vv"]):
+        for args in (["status"], ["db", "check"], ["submit", str(write_job(tmp_path, TINY_JOB))]):
+            code, text = invoke([*verbosity, *args, "--db", url])
+            assert code == 2, text
+            assert text.strip() == (
+                f"error: --db: {shown} looks malformed: more than one @ (percent-encode an @ "
+                "in a user name, password or query value as %40)"
+            )
+    assert "Zq9" not in logs.text
+
+
 def test_the_password_in_evoplat_db_is_not_shown_either(
     tmp_path: Path, logs: pytest.LogCaptureFixture
 ) -> None:
@@ -858,3 +893,42 @@ def test_the_console_script_with_verbose_logging_does_not_show_the_password(
     for code, stdout, stderr in results:
         assert PASSWORD not in stdout + stderr, (code, stdout, stderr)
         assert "Traceback" not in stderr
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "name",
+    [
+        "$(touch PWNED)",
+        "`touch PWNED`; touch PWNED",
+        'it\'s "quoted" \\ $HOME',
+        "x'); open('PWNED', 'w'); ('",
+    ],
+)
+@pytest.mark.parametrize("where", ["default", "given"])
+def test_the_commands_run_prints_are_safe_to_paste(
+    tmp_path: Path, evoplat_bin: str, name: str, where: str
+) -> None:
+    """Each follow-up command `evoplat run` prints is pasted into a real shell: it does what it
+    says (status, show, export, the analysis one-liner) and nothing else, whatever the name."""
+    folder = tmp_path / "work dir"
+    folder.mkdir()
+    job = write_job(folder, TINY_JOB.replace('name = "tiny"', f"name = {json.dumps(name)}"))
+    db = [] if where == "default" else ["--db", str(folder / "it's here.db")]
+    env = {**os.environ, "PATH": f"{Path(evoplat_bin).parent}{os.pathsep}{os.environ['PATH']}"}
+    done = subprocess.run(
+        [evoplat_bin, "run", str(job), "--inline", "--quiet", *db],
+        cwd=folder, capture_output=True, text=True, env=env, timeout=300,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    lines = done.stdout.splitlines()
+    pasted = [line.strip() for line in lines[lines.index("look at them:") + 1 :]]
+    assert [p.split()[0] for p in pasted] == ["evoplat", "evoplat", "evoplat", "python"], pasted
+    for command in pasted:
+        result = subprocess.run(
+            ["bash", "-c", command], cwd=folder, capture_output=True, text=True, env=env,
+            timeout=300,
+        )  # fmt: skip
+        assert result.returncode == 0, (command, result.stderr)
+    assert not list(folder.rglob("PWNED")) and not list(tmp_path.glob("PWNED"))
+    assert list((folder / "results" / name).iterdir()), "the export is where it said"

@@ -24,7 +24,7 @@ _SECRET_QUERY_KEYS = ("password", "sslpassword")
 """libpq connection parameters that carry secrets when given in the URL's query string."""
 
 _SECRET_QUERY = re.compile(
-    "([?&](?:" + "|".join(_SECRET_QUERY_KEYS) + ")=)[^&#]*", flags=re.IGNORECASE
+    "([?&](?:" + "|".join(_SECRET_QUERY_KEYS) + r")=)[^&\s]*", flags=re.IGNORECASE
 )
 
 _USAGE = "use sqlite:///FILE or postgresql+psycopg://USER@HOST/DB"
@@ -52,6 +52,12 @@ def resolve_url(db: str | None) -> str:
     url = db or os.environ.get(ENV_VAR) or DEFAULT_URL
     if "://" not in url:
         url = "sqlite:///" + url
+    if url.partition("://")[2].count("@") > 1:
+        # SQLAlchemy would take part of the password for the host, and say so in its errors.
+        raise InputError(
+            f"--db: {mask_url(url)} looks malformed: more than one @ (percent-encode an @ in "
+            "a user name, password or query value as %40)"
+        )
     parsed = _parse(url)
     backend = parsed.get_backend_name()
     if backend not in _DRIVERS:
@@ -73,23 +79,40 @@ def resolve_url(db: str | None) -> str:
     return url
 
 
+def _authority(url: str) -> str:
+    """What comes after ``scheme://`` and before the query string."""
+    return url.partition("://")[2].split("?", 1)[0]
+
+
+def _credentials_end(url: str) -> int | None:
+    """Where ``USER:PASSWORD`` ends in ``url`` (the index of the ``@`` after it), taking
+    everything up to the *last* ``@`` before the query: a password with an unencoded ``@``
+    must not be cut at its first one."""
+    head, sep, tail = url.partition("://")
+    if not sep:
+        return None
+    at = _authority(url).rfind("@")
+    if at < 0:
+        at = tail.find("@")  # e.g. an unencoded "?" in the password hides the "@" behind it
+    if at < 0 or ":" not in tail[:at] or "/" in tail[:at].split(":", 1)[0]:
+        return None  # no password (a user name has no "/": sqlite:///a:b@c.db is a path)
+    return len(head) + len(sep) + at
+
+
 def mask_url(url: str) -> str:
-    """The URL with its password replaced by ``***`` (safe to print or log): the password
-    after ``USER:`` and a ``password`` (or ``sslpassword``) in the query string."""
-    try:
-        masked = make_url(url).render_as_string(hide_password=True)
-    except (ArgumentError, ValueError):
-        # Not parseable: hide anything between "://user:" and "@".
-        masked = url
-        head, sep, tail = url.partition("://")
-        if sep and "@" in tail:
-            cred, _, rest = tail.rpartition("@")
-            if ":" in cred:
-                masked = f"{head}://{cred.split(':', 1)[0]}:***@{rest}"
+    """The URL as given with its password replaced by ``***`` (safe to print or log):
+    everything between ``USER:`` and the last ``@`` before the host, and a ``password`` (or
+    ``sslpassword``) in the query string. Works on malformed URLs too."""
+    end = _credentials_end(url)
+    masked = url
+    if end is not None:
+        start = url.index("://") + 3
+        user = url[start:end].split(":", 1)[0]
+        masked = f"{url[:start]}{user}:***{url[end:]}"
     return _SECRET_QUERY.sub(r"\1***", masked)
 
 
-_URL_CREDENTIALS = re.compile(r"(\b[a-zA-Z][\w+.-]*://[^:/@\s]*:)[^@\s]+@")
+_URL_CREDENTIALS = re.compile(r"(\b[a-zA-Z][\w+.-]*://[^:/@\s]*:)\S*@")
 
 
 def mask_secrets(text: str, url: str | None = None) -> str:
@@ -98,14 +121,16 @@ def mask_secrets(text: str, url: str | None = None) -> str:
     that quote something evoplat did not write itself, such as a driver's error text."""
     secrets: set[str] = set()
     if url:
-        with contextlib.suppress(ArgumentError, ValueError):
-            password = make_url(url).password
-            if password:
-                secrets |= {str(password), quote(str(password), safe=""), quote_plus(str(password))}
-        _scheme, sep, tail = url.partition("://")
-        cred = tail.rpartition("@")[0] if sep else ""
-        if ":" in cred:
-            secrets.add(cred.split(":", 1)[1])
+        end = _credentials_end(url)
+        if end is not None:
+            given = url[url.index("://") + 3 : end].split(":", 1)[1]
+            secrets.add(given)
+            if given.count("@") == 0:  # well formed: the driver may quote it decoded
+                with contextlib.suppress(ArgumentError, ValueError):
+                    password = make_url(url).password
+                    if password:
+                        secrets |= {str(password), quote(str(password), safe="")}
+                        secrets.add(quote_plus(str(password)))
     for secret in sorted(filter(None, secrets), key=len, reverse=True):
         text = text.replace(secret, "***")
     text = _URL_CREDENTIALS.sub(r"\1***@", text)
