@@ -341,3 +341,15 @@ population = 12
         assert all(int(r[2]) == 12 for r in rows)  # type: ignore[call-overload]
     finally:
         store.close()
+
+
+@pytest.mark.parametrize("lease", [math.inf, 1e308 * 10, math.nan, 0.0, -1.0])
+def test_a_lease_that_never_expires_or_is_over_at_once_is_refused(
+    sqlite_url: str, lease: float
+) -> None:
+    store = open_store(sqlite_url)
+    try:
+        with pytest.raises(ValueError, match="lease_seconds must be a positive finite number"):
+            Driver(store, InlineExecutor(), lease_seconds=lease)
+    finally:
+        store.close()

@@ -17,6 +17,7 @@ from typing import Annotated, Any, ParamSpec, TypeVar
 import typer
 from rich.console import Console
 
+from evoplat._shell import shell_quote
 from evoplat.cli._click import click_exceptions
 from evoplat.errors import EvoplatError, InputError
 from evoplat.store import SqlStore, open_store, resolve_url, sqlite_path
@@ -63,10 +64,15 @@ WorkersOption = Annotated[
     ),
 ]
 QuietOption = Annotated[bool, typer.Option("--quiet", "-q", help="No progress bars.")]
+MAX_LEASE_SECONDS = 86_400.0
+"""A day: a lease must expire for a dead driver's runs to be taken over."""
 LeaseOption = Annotated[
     float,
     typer.Option(
-        "--lease-seconds", min=1.0, help="How long a run's lease lasts between heartbeats."
+        "--lease-seconds",
+        min=1.0,
+        max=MAX_LEASE_SECONDS,
+        help="How long a run's lease lasts between heartbeats (1 to 86400).",
     ),
 ]
 
@@ -145,7 +151,7 @@ def open_db(db: str | None, *, initialize: bool = True) -> SqlStore:
 
 def db_hint(store: SqlStore, db: str | None) -> str:
     """`` --db '...'`` for follow-up commands, or nothing for the default database."""
-    return f" --db '{store.url}'" if db else ""
+    return f" --db {shell_quote(store.url, always=True)}" if db else ""
 
 
 NameOption = Annotated[

@@ -152,6 +152,9 @@ class Driver:
         progress: Progress | None = None,
         owner: Owner | None = None,
     ):
+        if not (math.isfinite(lease_seconds) and lease_seconds > 0):
+            # An infinite lease would never expire, and the heartbeat's timestamps overflow.
+            raise ValueError(f"lease_seconds must be a positive finite number, not {lease_seconds}")
         self.store = store
         self.executor = executor
         self.owner = str(owner or Owner.this_process())
