@@ -141,6 +141,8 @@ KEY_ERRORS = [
     (replace("replicates = 4", "replicates = 0"), "experiment.replicates", ">= 1"),
     (replace("replicates = 4", "replicates = true"), "experiment.replicates", "integer"),
     (replace("[0.0, 0.2]", "[]"), "sweep.family.p_morphology", "empty sweep"),
+    (replace("[0.0, 0.2]", "[0.2, 0.2]"), "sweep.family.p_morphology", "0.2: the same value twice"),
+    (replace("[0.0, 0.2]", "[0, 0.2, 0.0]"), "sweep.family.p_morphology", "0 and 0.0: the same"),
     (replace("[0.0, 0.2]", "0.2"), "sweep.family.p_morphology", "list"),
     (replace("[0.0, 0.2]", "[0.0, 7.0]"), "sweep.family.p_morphology", "sweep value 7.0"),
     (replace('"family.p_morphology"', '"family.nope"'), "sweep.family.nope", "unknown key"),

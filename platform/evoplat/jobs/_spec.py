@@ -8,6 +8,7 @@ key and what was expected, and is raised before anything is written anywhere.
 from __future__ import annotations
 
 import copy
+import json
 import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -285,8 +286,28 @@ def _sweep(table: Mapping[str, Any], source: str) -> dict[str, list[Any]]:
             raise JobFileError(source, "expected a list of values", key=where)
         if not values:
             raise JobFileError(source, "empty sweep: give at least one value", key=where)
+        seen: dict[str, Any] = {}
+        for value in values:
+            value_key = _sweep_value_key(value)
+            if value_key in seen:
+                first = seen[value_key]
+                both = repr(first) if repr(first) == repr(value) else f"{first!r} and {value!r}"
+                raise JobFileError(
+                    source,
+                    f"{both}: the same value twice (each value is a grid point of its own; "
+                    "for more runs of one, raise experiment.replicates)",
+                    key=where,
+                )
+            seen[value_key] = value
         sweep[key] = values
     return sweep
+
+
+def _sweep_value_key(value: Any) -> str:
+    """Equal sweep values have equal keys: 1 and 1.0 are one value, true and 1 are not."""
+    if isinstance(value, int | float) and not isinstance(value, bool):
+        return json.dumps(float(value))
+    return json.dumps(value, sort_keys=True, default=str)
 
 
 def _flatten_sweep(table: Mapping[str, Any], prefix: str = "") -> list[tuple[str, Any]]:
