@@ -6,6 +6,7 @@ from pathlib import Path
 
 import typer
 
+from evoplat._shell import shell_quote
 from evoplat.cli._common import DbOption, JsonOption, cli_errors, fail, out, print_json
 from evoplat.store import SqlStore, resolve_url, sqlite_path
 
@@ -34,7 +35,9 @@ def check(db: DbOption = None, json_: JsonOption = False) -> None:
     url = resolve_url(db)
     path = sqlite_path(url)
     if path is not None and not Path(path).exists():
-        raise fail(f"no database at {path} (evoplat db upgrade --db {path} creates one)", 1)
+        raise fail(
+            f"no database at {path} (evoplat db upgrade --db {shell_quote(path)} creates one)", 1
+        )
     store = SqlStore(url)
     try:
         current, head, empty = store.schema()

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import json
 import signal
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
+from evoplat._shell import shell_quote
 from evoplat.cli._common import (
     DbOption,
     InlineOption,
@@ -158,19 +160,22 @@ def _report(
     first = store.runs(experiment.id)
     if first:
         out.print(f"  evoplat show {first[0].id}{hint}", markup=False)
+    name = experiment.name
     out.print(
-        f"  evoplat export {experiment.name} --out results/{experiment.name}{hint}", markup=False
+        f"  evoplat export {shell_quote(name)} --out {shell_quote('results/' + name)}{hint}",
+        markup=False,
     )
     if "***" in store.url and hint:
         out.print(
             "  (the password is not shown: give your --db URL, or set EVOPLAT_DB)", markup=False
         )
-    out.print(
-        '  python -c "import evoplat.analysis as ea; '
-        f"g = ea.generations_frame('{where}', '{experiment.name}'); "
-        "print(g.groupby('generation').mean(numeric_only=True).tail())\"",
-        markup=False,
+    # JSON string literals are Python string literals: the code is Python whatever the name.
+    code = (
+        "import evoplat.analysis as ea; "
+        f"g = ea.generations_frame({json.dumps(where)}, {json.dumps(name)}); "
+        'print(g.groupby("generation").mean(numeric_only=True).tail())'
     )
+    out.print(f"  python -c {shell_quote(code)}", markup=False)
 
 
 @cli_errors

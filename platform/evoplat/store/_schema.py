@@ -13,6 +13,7 @@ from alembic.script import ScriptDirectory
 from sqlalchemy import Connection, inspect
 from sqlalchemy.exc import DBAPIError, OperationalError
 
+from evoplat._shell import shell_quote
 from evoplat.errors import SchemaMismatchError, StoreError
 from evoplat.store._url import mask_url
 
@@ -89,7 +90,7 @@ def upgrade(connection: Connection) -> None:
 
 def mismatch_message(state: SchemaState, masked_url: str) -> str:
     """One line that says what is wrong with the revision and what to run."""
-    db = f"--db '{masked_url}'"
+    db = f"--db {shell_quote(masked_url, always=True)}"
     if state.current is None:
         if state.empty:
             return f"database {masked_url} has no evoplat schema yet; run: evoplat db upgrade {db}"
