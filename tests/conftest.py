@@ -59,7 +59,7 @@ def db_url(request: pytest.FixtureRequest) -> str:
 @pytest.fixture(scope="session")
 def ray_cluster() -> Iterator[None]:
     """One small local Ray for the whole session (2 workers). Its workers can import the
-    test stand-in family (``stubs:family``)."""
+    test stand-in families (``counting`` and ``scaffolded``, tests/stubs.py, found by the entry points of tests/evoplat_test_stubs-0.dist-info)."""
     from evoplat.execution import ray_executor
 
     os.environ["PYTHONPATH"] = os.pathsep.join(

@@ -932,3 +932,71 @@ def test_the_commands_run_prints_are_safe_to_paste(
         assert result.returncode == 0, (command, result.stderr)
     assert not list(folder.rglob("PWNED")) and not list(tmp_path.glob("PWNED"))
     assert list((folder / "results" / name).iterdir()), "the export is where it said"
+
+
+EVIL_MODULE = """
+from pathlib import Path
+Path("IMPORTED").write_text("the module ran")
+class Fam: ...
+x = Fam
+"""
+
+
+@pytest.mark.parametrize(
+    ("table", "name", "message"),
+    [
+        ("family", "evil:Fam", 'unknown family "evil:Fam"'),
+        ("family", "evil", 'unknown family "evil"'),
+        ("algorithm", "evil:x", 'unknown algorithm "evil:x"'),
+    ],
+)
+def test_a_name_in_a_job_file_never_imports_a_module(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, table: str, name: str, message: str
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.syspath_prepend(str(tmp_path))  # where `python -m` would find evil.py
+    (tmp_path / "evil.py").write_text(EVIL_MODULE)
+    key = {"family": 'name = "arrowbot"', "algorithm": 'name = "stochastic-pareto"'}[table]
+    job = write_job(tmp_path, TINY_JOB.replace(key, f'name = "{name}"'))
+    for args in (["submit", str(job)], ["run", str(job), "--inline"]):
+        code, text = invoke([*args, "--db", str(tmp_path / "x.db")])
+        assert code == 2 and message in text, text
+    code, text = invoke(["evaluate", name], env=None) if table == "family" else (2, message)
+    assert code == 2 and message in text, text
+    assert not (tmp_path / "IMPORTED").exists()
+
+
+def test_a_family_name_edited_in_the_database_never_imports_a_module(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A shared database is no way to run code on whoever opens it: a run whose family name
+    was changed to "evil:Fam" is an unknown family to every reader."""
+    import evoplat.analysis as ea
+
+    db = tmp_path / "x.db"
+    job = write_job(tmp_path, TINY_JOB)
+    assert invoke(["run", str(job), "--inline", "--quiet", "--db", str(db)])[0] == 0
+    engine = sa.create_engine(f"sqlite:///{db}")
+    with engine.begin() as conn:
+        for table in ("runs", "experiments"):
+            column = "params" if table == "runs" else "spec"
+            changed = conn.execute(
+                sa.text(f"UPDATE {table} SET {column} = replace({column}, :a, :b)"),  # constants
+                {"a": '"arrowbot"', "b": '"evil:Fam"'},
+            )
+            assert changed.rowcount > 0, table
+    engine.dispose()
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    (tmp_path / "evil.py").write_text(EVIL_MODULE)
+    for args in (["show", "1"], ["export", "tiny", "--out", str(tmp_path / "out")], ["status"]):
+        code, text = invoke([*args, "--db", str(db)])
+        assert code in (0, 2), (args, text)
+        assert code == 0 or 'unknown family "evil:Fam"' in text, (args, text)
+    for read in (
+        lambda: ea.genomes_frame(str(db), "tiny", decode=True),
+        lambda: ea.ancestry_frame(str(db), 1, 5),
+    ):
+        with pytest.raises(Exception, match='unknown family "evil:Fam"'):
+            read()
+    assert not (tmp_path / "IMPORTED").exists()

@@ -188,7 +188,7 @@ class RunSetup:
 
     Attributes:
         run_id: the run.
-        family: the family reference (entry-point name or ``module:attribute``).
+        family: the family's name (an installed ``evoplat.families`` entry point).
         family_params: resolved family parameters.
         algorithm: the algorithm's name.
         algorithm_params: resolved algorithm parameters.

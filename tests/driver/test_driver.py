@@ -155,7 +155,7 @@ name = "failing"
 seeds = [4, 5]
 generations = 8
 [family]
-name = "stubs:family"
+name = "counting"
 fail_on = 3
 [algorithm]
 name = "stochastic-pareto"
@@ -211,7 +211,7 @@ name = "stub"
 seeds = [4, 5]
 generations = 20
 [family]
-name = "stubs:family"
+name = "counting"
 [algorithm]
 name = "stochastic-pareto"
 population = 12
@@ -252,7 +252,7 @@ def test_work_that_keeps_raising_fails_its_run_and_only_its_run(
         seeds = [1, 2]
         generations = 30
         [family]
-        name = "stubs:family"
+        name = "counting"
         [algorithm]
         name = "stochastic-pareto"
         population = 6

@@ -27,7 +27,7 @@ replicates = 2
 generations = 30
 
 [family]
-name = "stubs:scaffolded"
+name = "scaffolded"
 
 [algorithm]
 name = "scaffolding-lineages"

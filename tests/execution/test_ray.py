@@ -86,7 +86,7 @@ def test_a_genome_that_raises_on_ray_gets_the_worst_values_and_is_recorded(
         seeds = [4]
         generations = 8
         [family]
-        name = "stubs:family"
+        name = "counting"
         fail_on = 3
         [algorithm]
         name = "stochastic-pareto"
@@ -124,7 +124,7 @@ def test_work_that_keeps_raising_on_ray_fails_its_run(
         seeds = [1]
         generations = 30
         [family]
-        name = "stubs:family"
+        name = "counting"
         fail_mutate_on = 7
         [algorithm]
         name = "stochastic-pareto"

@@ -2,8 +2,8 @@
 
 A family is everything evoplat needs to know about one kind of genome: how to store it, how to
 make and vary one, and how to evaluate many at once. Families live in ``evoplat_workers`` and
-reach the platform only through this module; the platform finds them by entry point
-(``evoplat.families``) or by a ``module:attribute`` reference in a job file.
+reach the platform only through this module; the platform finds them only by the name of an
+installed entry point (``evoplat.families``), never by importing what a job file names.
 
 Rules every family follows:
 
