@@ -58,8 +58,9 @@ def db_url(request: pytest.FixtureRequest) -> str:
 
 @pytest.fixture(scope="session")
 def ray_cluster() -> Iterator[None]:
-    """One small local Ray for the whole session (2 workers). Its workers can import the
-    test stand-in families (``counting`` and ``scaffolded``, tests/stubs.py, found by the entry points of tests/evoplat_test_stubs-0.dist-info)."""
+    """One small local Ray for the whole session (2 workers). Its workers find the test
+    stand-in families (``counting`` and ``scaffolded`` of tests/stubs.py) by the entry points
+    of tests/evoplat_test_stubs-0.dist-info, since tests/ is on their path."""
     from evoplat.execution import ray_executor
 
     os.environ["PYTHONPATH"] = os.pathsep.join(
