@@ -28,7 +28,11 @@ demo: $(STAMP)
 test: $(STAMP)
 	@.ci/ensure-postgres
 	@$(BIN)/python -m pytest $(PYTEST_ARGS); code=$$?; \
-	  if [ $$code -eq 5 ]; then echo "pytest collected no tests"; exit 0; fi; exit $$code
+	  if [ $$code -eq 5 ]; then echo "pytest collected no tests"; exit 0; fi; \
+	  if [ $$code -gt 128 ]; then \
+	    echo "pytest was killed by signal $$((code - 128)) (SIG$$(kill -l $$((code - 128))))" \
+	      "before it could print a summary; see the last test named above"; fi; \
+	  exit $$code
 
 test-fast: $(STAMP)
 	$(BIN)/python -m pytest -m "not slow and not crash" $(PYTEST_ARGS)

@@ -125,12 +125,17 @@ def test_sigkill_then_resume_equals_the_uninterrupted_run(
 ) -> None:
     job = write_job(tmp_path, JOBS[job_name])
     db = tmp_path / "crash.db"
+    # A lease of a day: the resume below can only finish if it sees at once that the holder
+    # is dead (same host), whatever the machine's speed; no clock is read to show it.
     proc = subprocess.Popen(
-        [evoplat_bin, "run", str(job), "--db", str(db), "--quiet", "--workers", "2"],
+        [
+            evoplat_bin, "run", str(job), "--db", str(db), "--quiet", "--workers", "2",
+            "--lease-seconds", "86400",
+        ],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
-    )
-    deadline = time.monotonic() + 120
+    )  # fmt: skip
+    deadline = time.monotonic() + 900  # against a hang only
     while recorded(db) < fraction * TOTAL:
         assert proc.poll() is None, proc.stderr.read().decode() if proc.stderr else ""
         assert time.monotonic() < deadline, "the run did not get far enough"
@@ -147,15 +152,12 @@ def test_sigkill_then_resume_equals_the_uninterrupted_run(
     )
     assert '"interrupted"' in status.stdout and '"running"' not in status.stdout
 
-    start = time.monotonic()
     resumed = subprocess.run(
         [evoplat_bin, "resume", "--db", str(db), "--quiet", "--workers", "2"],
         capture_output=True,
         text=True,
-        timeout=300,
+        timeout=1800,  # against a hang only: the dead driver's lease would last a day
     )
     assert resumed.returncode == 0, resumed.stderr
-    # The dead driver is recognised at once: no waiting for its 60 s lease to expire.
-    assert time.monotonic() - start < 55
     assert recorded(db) == TOTAL
     assert_same_results(reference[job_name], f"sqlite:///{db}")

@@ -95,8 +95,14 @@ def test_killed_workers_change_nothing_and_are_recorded(tmp_path: Path, evoplat_
         failures = [f for r in store.runs() for f in store.rows("failures", [r.id])]
     finally:
         store.close()
-    # Each kill lost one task (its runs' next segment): recorded per run, then done again.
-    assert failures and all(f[2] is None and f[3] == 1 for f in failures), failures
+    # Each kill lost one task (its runs' next segment): recorded per run, then done again. A
+    # retry can be killed too (the next kill may find it running): then the same runs record
+    # attempt 2, and so on, so each run's attempts at one generation count 1, 2, ...
+    assert failures and all(f[2] is None for f in failures), failures
+    attempts: dict[tuple[int, int], list[int]] = {}
+    for f in failures:
+        attempts.setdefault((int(f[0]), int(f[1])), []).append(int(f[3]))
+    assert all(sorted(a) == list(range(1, len(a) + 1)) for a in attempts.values()), failures
     assert all(str(f[5]).startswith("WorkerCrashedError: The worker died") for f in failures)
     assert all(f[4] == "a Ray worker that died" for f in failures)  # Ray does not say which
     # At most one lost task per kill (a kill between two tasks loses none), each recorded for
