@@ -99,3 +99,49 @@ def test_the_fig_3_5_grid_point_0_job_is_a_legacy_replay() -> None:
     ) == (3, 0.2, "move", "dense")
     assert run.params["algorithm"]["p_cc"] == 1.0 and run.params["algorithm"]["population"] == 50
     assert run.params["experiment"]["generations"] == 600
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "expected"),
+    [
+        ("lengthClass0 = 3", "lengthClass0 = three", "lengthClass0 = three: expected an integer"),
+        ("populationSize = 50", "populationSize = 20.5", "populationSize = 20.5: expected an"),
+        ("genStopAfter = 600", "genStopAfter = inf", "genStopAfter = inf: expected an integer"),
+        (
+            "probabilityOfMutatingClass0 = 0.0",
+            "probabilityOfMutatingClass0 = abc",
+            "probabilityOfMutatingClass0 = abc: expected a finite number",
+        ),
+        (
+            "secondObjectiveProbability = 1.0",
+            "secondObjectiveProbability = nan",
+            "secondObjectiveProbability = nan: expected a finite number",
+        ),
+    ],
+)
+def test_a_bad_value_in_the_configuration_is_one_line_naming_it(
+    tmp_path: Path, old: str, new: str, expected: str
+) -> None:
+    text = (ARROWBOT / "evs.ini").read_text()
+    assert old in text
+    ini = tmp_path / "evs.ini"
+    ini.write_text(text.replace(old, new))
+    result = runner.invoke(
+        app, ["reproduce", str(ARROWBOT_LOG), str(ini), "--db", str(tmp_path / "x.db")]
+    )
+    assert result.exit_code == 2, result.stdout + result.stderr
+    assert expected in result.stderr and len(result.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "x.db").exists()
+
+
+def test_a_bad_header_seed_and_a_folder_for_a_file_are_one_line(tmp_path: Path) -> None:
+    log = tmp_path / "bestIndividual.log"
+    log.write_text(ARROWBOT_LOG.read_text().replace("'randomSeed': 13575928", "'randomSeed': abc"))
+    cases = [
+        ([str(log), str(ARROWBOT / "evs.ini")], "header randomSeed = abc: expected an integer"),
+        ([str(ARROWBOT_LOG), str(tmp_path)], "cannot read"),
+    ]
+    for args, expected in cases:
+        result = runner.invoke(app, ["reproduce", *args, "--db", str(tmp_path / "x.db")])
+        assert result.exit_code == 2, result.stdout + result.stderr
+        assert expected in result.stderr and len(result.stderr.strip().splitlines()) == 1

@@ -22,6 +22,8 @@ def read_ini(path: str | Path) -> dict[str, dict[str, str]]:
             parser.read_file(handle)
     except FileNotFoundError:
         raise InputError(f"{path}: no such file") from None
+    except OSError as exc:  # a folder, no permission
+        raise InputError(f"{path}: cannot read: {exc.strerror or exc}") from None
     except (configparser.Error, UnicodeDecodeError) as exc:
         first = str(exc).strip().splitlines()[0]
         raise InputError(f"{path}: not an evolution server configuration: {first}") from None
@@ -51,7 +53,13 @@ class BestLog:
     def seed(self) -> int | None:
         """The run seed, from the header or else from the file name."""
         if "randomSeed" in self.evolver_params:
-            return int(float(self.evolver_params["randomSeed"]))
+            text = self.evolver_params["randomSeed"]
+            try:
+                return int(float(text))
+            except (ValueError, OverflowError):
+                raise InputError(
+                    f"{self.path}: header randomSeed = {text}: expected an integer"
+                ) from None
         found = re.search(r"(\d+)\.log$", self.path)
         return int(found.group(1)) if found else None
 

@@ -29,6 +29,27 @@ def _get(section: dict[str, str], key: str, where: str) -> str:
     return section[key]
 
 
+def _int(section: dict[str, str], key: str, where: str, default: str | None = None) -> int:
+    """``section[key]`` as an integer (``default`` if absent and given)."""
+    text = section.get(key, default) if default is not None else _get(section, key, where)
+    try:
+        return int(text)
+    except ValueError:
+        raise InputError(f"{where} {key} = {text}: expected an integer") from None
+
+
+def _float(section: dict[str, str], key: str, where: str, default: str | None = None) -> float:
+    """``section[key]`` as a finite number (``default`` if absent and given)."""
+    text = section.get(key, default) if default is not None else _get(section, key, where)
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not math.isfinite(value):
+        raise InputError(f"{where} {key} = {text}: expected a finite number")
+    return value
+
+
 GRN_EVOLVERS = {
     "cluneSimplifiedStochastic": "stochastic-pareto",
     "cluneSimplified": "stochastic-pareto",
@@ -91,16 +112,16 @@ def job_document(
         raise InputError(f"{where} compositeClass0 = {morph_class}: expected one of {known}")
     if (
         morph_class == "integerVectorSymmetricRangeMutations"
-        and float(indiv.get("mutationAmplitudeClass0", "1")) != 1
+        and _float(indiv, "mutationAmplitudeClass0", where, "1") != 1
     ):
         raise InputError(f"{where} mutationAmplitudeClass0: only 1 (move by one) is replayed")
     if _get(indiv, "compositeClass1", where) != "trinaryWeights":
         raise InputError(f"{where} compositeClass1: expected trinaryWeights")
-    n = int(_get(indiv, "lengthClass0", where))
-    if int(_get(indiv, "lengthClass1", where)) != 2 * n * n:
+    n = _int(indiv, "lengthClass0", where)
+    if _int(indiv, "lengthClass1", where) != 2 * n * n:
         raise InputError(f"{where} lengthClass1: expected 2 N^2 = {2 * n * n} for N = {n}")
     for key, value in (("initLowerLimitClass0", 0), ("initUpperLimitClass0", n)):
-        if key in indiv and int(indiv[key]) != value:
+        if key in indiv and _int(indiv, key, where) != value:
             raise InputError(f"{where} {key}: expected {value} (sensors on segments 0..N)")
     ewhere = f"{ini_path}: [evolParams]"
     initial = _initial(evol, ini_path)
@@ -109,16 +130,16 @@ def job_document(
         "family": {
             "name": "arrowbot",
             "segments": n,
-            "p_morphology": float(_get(indiv, "probabilityOfMutatingClass0", where)),
+            "p_morphology": _float(indiv, "probabilityOfMutatingClass0", where),
             "morphology_mutation": MORPHOLOGY_MUTATIONS[morph_class],
             "initial_controllers": INITIAL[initial],
-            "p_modify": float(_get(indiv, "mutExplorationClass1", where)),
-            "insert_delete_ratio": float(indiv.get("mutInsDelRatioClass1", "1")),
+            "p_modify": _float(indiv, "mutExplorationClass1", where),
+            "insert_delete_ratio": _float(indiv, "mutInsDelRatioClass1", where, "1"),
         },
         "algorithm": {
             "name": "stochastic-pareto",
-            "population": int(_get(evol, "populationSize", ewhere)),
-            "p_cc": float(evol.get("secondObjectiveProbability", "1.0")),
+            "population": _int(evol, "populationSize", ewhere),
+            "p_cc": _float(evol, "secondObjectiveProbability", ewhere, "1.0"),
         },
         "execution": {"unit": "segment"},
     }
@@ -130,10 +151,10 @@ def _experiment(
     """The replay's [experiment]: one legacy run, as far as the log goes."""
     run_seed = seed if seed is not None else log.seed
     if run_seed is None and "randomSeed" in evol:
-        run_seed = int(evol["randomSeed"])
+        run_seed = _int(evol, "randomSeed", f"{ini_path}: [evolParams]")
     if run_seed is None:
         raise InputError(f"{ini_path}: no randomSeed (give it with --seed)")
-    generations = int(_get(evol, "genStopAfter", f"{ini_path}: [evolParams]"))
+    generations = _int(evol, "genStopAfter", f"{ini_path}: [evolParams]")
     return {
         "name": f"reproduce-{run_seed}",
         "description": f"Replay of {log.path} with {ini_path}",
@@ -161,7 +182,7 @@ def _grn_job(
     evol = ini.get("evolParams", {})
     evolver = ini["classes"]["evolver"]
     where = f"{ini_path}: [indivParams]"
-    length = int(_get(indiv, "length", where))
+    length = _int(indiv, "length", where)
     n = math.isqrt(length)
     if n * n != length:
         raise InputError(f"{where} length = {length}: expected N^2 weights")
@@ -169,12 +190,10 @@ def _grn_job(
     initial = _initial(evol, ini_path)
     algorithm: dict[str, Any] = {
         "name": GRN_EVOLVERS[evolver],
-        "population": int(_get(evol, "populationSize", ewhere)),
+        "population": _int(evol, "populationSize", ewhere),
     }
     if evolver == "cluneSimplifiedStochastic":
-        algorithm.update(
-            p_cc=float(_get(evol, "secondObjectiveProbability", ewhere)), tie_break="none"
-        )
+        algorithm.update(p_cc=_float(evol, "secondObjectiveProbability", ewhere), tie_break="none")
     elif evolver == "cluneSimplified":
         algorithm.update(p_cc=1.0, tie_break="none")
     return {
@@ -183,9 +202,9 @@ def _grn_job(
             "name": "grn",
             "size": n,
             "initial": initial,
-            "node_probability": float(_get(indiv, "mutProbability", where)),
-            "p_density_preserving": float(_get(indiv, "mutExploration", where)),
-            "insert_delete_ratio": float(indiv.get("mutInsDelRatio", "1")),
+            "node_probability": _float(indiv, "mutProbability", where),
+            "p_density_preserving": _float(indiv, "mutExploration", where),
+            "insert_delete_ratio": _float(indiv, "mutInsDelRatio", where, "1"),
             "modularity": "best",
         },
         "algorithm": algorithm,
