@@ -578,6 +578,10 @@ UNKNOWN_REFS = [
     (("status", "--experiment", "nope"), "no experiment 'nope'"),
     (("work", "--inline", "--experiment", "nope"), "no experiment 'nope'"),
     (("resume", "--inline", "--experiment", "nope"), "no experiment 'nope'"),
+    # Beyond a 64-bit id (SQLite cannot even compare with it), or digits that are not ASCII.
+    (("show", "99999999999999999999999"), "no run 99999999999999999999999"),
+    (("status", "--experiment", "²"), "no experiment '²'"),
+    (("export", "99999999999999999999999", "--out", "{tmp}/out"), "no experiment '9999"),
 ]
 
 
@@ -897,3 +901,32 @@ def test_the_unknown_error_guard_hides_passwords(
     unchanged()
     line = assert_one_error_line(cli("status", "--db", url), 1, "unexpected RuntimeError", "-vv")
     assert "s3cretpw" not in line and "someone:***@127.0.0.1" in line
+
+
+HUGE = "1" * 400  # an integer no float can hold
+
+
+def test_a_number_too_large_for_a_float_is_one_line(tmp_path: Path) -> None:
+    job = write_job(tmp_path, FRESH_JOB, "fresh.toml")
+    db = str(tmp_path / "new.db")
+    out = cli("submit", str(job), "--set", f"family.time_span={HUGE}", "--db", db)
+    assert_one_error_line(out, 2, "family.time_span: expected a number")
+    in_file = write_job(tmp_path, FRESH_JOB.replace("[family]", f"[family]\ntime_span = {HUGE}"))
+    assert_one_error_line(cli("submit", str(in_file), "--db", db), 2, "family.time_span")
+    result = runner.invoke(
+        app,
+        ["evaluate", "arrowbot", "--set", f"time_span={HUGE}"],
+        input='{"morphology": [1, 2, 3], "controller": [' + ", ".join(["0"] * 18) + "]}\n",
+    )
+    assert_one_error_line(
+        Outcome(result.exit_code, result.stdout, result.stderr, result.exception), 2, "time_span"
+    )
+    assert not Path(db).exists()
+
+
+def test_a_job_file_with_a_byte_order_mark_says_so(tmp_path: Path) -> None:
+    job = tmp_path / "bom.toml"
+    job.write_bytes("\ufeff".encode() + FRESH_JOB.encode())
+    db = tmp_path / "new.db"
+    assert_one_error_line(cli("submit", str(job), "--db", str(db)), 2, "byte-order mark (BOM)")
+    assert not db.exists()

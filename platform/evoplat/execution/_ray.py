@@ -203,7 +203,7 @@ def _check_reachable(address: str) -> None:
     else:
         target = address
     host, sep, port = target.rpartition(":")
-    if not sep or not port.isdigit():
+    if not sep or not (port.isascii() and port.isdigit()):
         raise ClusterUnavailableError(
             f"--ray-address {address!r}: expected HOST:PORT of a Ray head (e.g. 127.0.0.1:6379)"
         )

@@ -113,7 +113,10 @@ class ParamSpec:
             raise ParamError(self.name, self.expected(), value)
         if integral and not isinstance(value, int):
             raise ParamError(self.name, self.expected(), value)
-        number: int | float = value if integral else float(value)
+        try:
+            number: int | float = value if integral else float(value)
+        except OverflowError:  # an integer too large for a float (400 digits)
+            raise ParamError(self.name, self.expected(), value) from None
         if isinstance(number, float) and not math.isfinite(number):
             raise ParamError(self.name, self.expected(), value)
         if self.minimum is not None and number < self.minimum:

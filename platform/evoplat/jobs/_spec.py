@@ -147,6 +147,12 @@ def load_job(path: str | Path, overrides: Sequence[str] = ()) -> JobSpec:
 
 def parse_job(text: str, source: str = "<job>", overrides: Sequence[str] = ()) -> JobSpec:
     """Validate a job given as TOML text (see :func:`load_job`)."""
+    if text.startswith("\ufeff"):
+        raise JobFileError(
+            source,
+            "starts with a byte-order mark (BOM), which TOML does not allow: save it as UTF-8 "
+            "without a BOM",
+        )
     try:
         document = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -228,7 +234,7 @@ def _check_name(source: str, name: str) -> None:
             "expected a non-empty name of at most 200 printable characters",
             key="experiment.name",
         )
-    if name.isdigit():
+    if name.isascii() and name.isdigit():
         raise JobFileError(
             source, "a name must not be all digits (digits mean an id)", key="experiment.name"
         )

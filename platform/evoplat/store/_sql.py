@@ -720,6 +720,15 @@ class SqlStore(Store):
             return [tuple(r) for r in conn.execute(text(sql))]
 
 
+_MAX_ROW_ID = 2**63 - 1
+
+
+def _is_row_id(value: int) -> bool:
+    """Whether ``value`` can be an id in the database (a signed 64-bit integer): a larger one
+    names nothing, and SQLite refuses to even compare with it."""
+    return 0 <= value <= _MAX_ROW_ID
+
+
 class _Reader(StoreReader):
     """Reads on one open connection (one transaction)."""
 
@@ -728,11 +737,13 @@ class _Reader(StoreReader):
 
     def experiment(self, ref: str | int) -> ExperimentRecord:
         col = _experiments.c
-        if isinstance(ref, int) or (isinstance(ref, str) and ref.isdigit()):
-            row = self._conn.execute(select(_experiments).where(col.id == int(ref))).first()
-            if row is None and isinstance(ref, str):
-                row = self._conn.execute(select(_experiments).where(col.name == ref)).first()
-        else:
+        # An id is ASCII digits ("²" is a name) that fit the column; a name may be digits too.
+        digits = isinstance(ref, str) and ref.isascii() and ref.isdigit()
+        as_id = int(ref) if isinstance(ref, int) or digits else None
+        row = None
+        if as_id is not None and _is_row_id(as_id):
+            row = self._conn.execute(select(_experiments).where(col.id == as_id)).first()
+        if row is None and isinstance(ref, str):
             row = self._conn.execute(select(_experiments).where(col.name == ref)).first()
         if row is None:
             raise NotFoundError(f"no experiment {ref!r} (see: evoplat status)")
@@ -791,7 +802,7 @@ class _Reader(StoreReader):
         return [_run(r) for r in self._conn.execute(query)]
 
     def run(self, run_id: int) -> RunRecord:
-        found = self.runs_by_ids([run_id])
+        found = self.runs_by_ids([run_id]) if _is_row_id(run_id) else []
         if not found:
             raise NotFoundError(f"no run {run_id} (see: evoplat status)")
         return found[0]
@@ -893,7 +904,9 @@ class _Reader(StoreReader):
         found: dict[int, GenomeRecord] = {}
         wanted = list(dict.fromkeys(genome_ids))
         for start in range(0, len(wanted), 500):
-            chunk = wanted[start : start + 500]
+            chunk = [g for g in wanted[start : start + 500] if _is_row_id(g)]
+            if not (chunk and _is_row_id(run_id)):
+                continue
             query = select(_genomes).where(c.run_id == run_id, c.genome_id.in_(chunk))
             for row in self._conn.execute(query):
                 found[row.genome_id] = _genome(row)
@@ -903,6 +916,8 @@ class _Reader(StoreReader):
         return [found[g] for g in genome_ids]
 
     def ancestry(self, run_id: int, genome_id: int) -> list[GenomeRecord]:
+        if not (_is_row_id(run_id) and _is_row_id(genome_id)):
+            raise NotFoundError(f"run {run_id} has no genome {genome_id}")
         query = text(
             """
             WITH RECURSIVE lineage(run_id, genome_id, parent_id, depth) AS (
