@@ -930,3 +930,22 @@ def test_a_job_file_with_a_byte_order_mark_says_so(tmp_path: Path) -> None:
     db = tmp_path / "new.db"
     assert_one_error_line(cli("submit", str(job), "--db", str(db)), 2, "byte-order mark (BOM)")
     assert not db.exists()
+
+
+def test_a_number_with_more_digits_than_python_reads_is_one_line(tmp_path: Path) -> None:
+    digits = "1" * 5000  # beyond sys.get_int_max_str_digits()
+    db = tmp_path / "new.db"
+    in_file = write_job(tmp_path, FRESH_JOB.replace("generations = 2", f"generations = {digits}"))
+    assert "generations = 1111" in in_file.read_text()
+    assert_one_error_line(cli("submit", str(in_file), "--db", str(db)), 2, "too many digits")
+    job = write_job(tmp_path, FRESH_JOB, "fresh.toml")
+    out = cli("submit", str(job), "--set", f"experiment.generations={digits}", "--db", str(db))
+    assert_one_error_line(out, 2, "experiment.generations: expected an integer")
+    genome = '{"morphology": [1, 2, ' + digits + '], "controller": [' + ", ".join(["0"] * 18)
+    result = runner.invoke(app, ["evaluate", "arrowbot"], input=genome + "]}\n")
+    assert_one_error_line(
+        Outcome(result.exit_code, result.stdout, result.stderr, result.exception),
+        2,
+        "stdin line 1: a number with too many digits",
+    )
+    assert not db.exists()

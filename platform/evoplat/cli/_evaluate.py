@@ -54,6 +54,8 @@ def evaluate(
             obj = json.loads(line)
         except json.JSONDecodeError as exc:
             raise fail(f"stdin line {number}: not JSON ({exc.msg})") from None
+        except ValueError:  # an integer of more digits than Python converts (4300)
+            raise fail(f"stdin line {number}: a number with too many digits") from None
         try:
             genomes.append(family.from_json(obj, params))
         except GenomeFormatError as exc:

@@ -23,7 +23,7 @@ def parse_value(text: str) -> Any:
     """A TOML value, or the text itself when it is not one."""
     try:
         return tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
+    except ValueError:  # not TOML (TOMLDecodeError), or an integer of over 4300 digits
         return text
 
 

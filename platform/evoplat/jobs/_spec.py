@@ -157,6 +157,8 @@ def parse_job(text: str, source: str = "<job>", overrides: Sequence[str] = ()) -
         document = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise JobFileError(source, f"not valid TOML: {exc}") from None
+    except ValueError:  # an integer of more digits than Python converts (4300)
+        raise JobFileError(source, "a number with too many digits") from None
     document = apply_overrides(document, overrides, source)
     return validate_document(document, source)
 
