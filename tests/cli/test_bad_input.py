@@ -360,10 +360,10 @@ JOB_CASES: list[tuple[str, str | bytes | None, tuple[str, ...], tuple[str, ...]]
     ("unknown key", edit("segments = 3", "segmnets = 3"), (), ("family.segmnets: unknown key",)),
     ("unknown family", edit('"arrowbot"', '"arowbot"'), (), ('unknown family "arowbot"',)),
     (
-        "not a family",
+        "a module and attribute",  # never imported: only installed entry points are families
         edit('"arrowbot"', '"os:system"'),
         (),
-        ("family.name", "is not an evoplat Family"),
+        ("family.name", 'unknown family "os:system"', "entry point"),
     ),
     (
         "unknown algorithm",
