@@ -31,7 +31,7 @@ def _get(section: dict[str, str], key: str, where: str) -> str:
 
 def _int(section: dict[str, str], key: str, where: str, default: str | None = None) -> int:
     """``section[key]`` as an integer (``default`` if absent and given)."""
-    text = section.get(key, default) if default is not None else _get(section, key, where)
+    text = _get(section, key, where) if default is None else section.get(key, default)
     try:
         return int(text)
     except ValueError:
@@ -40,7 +40,7 @@ def _int(section: dict[str, str], key: str, where: str, default: str | None = No
 
 def _float(section: dict[str, str], key: str, where: str, default: str | None = None) -> float:
     """``section[key]`` as a finite number (``default`` if absent and given)."""
-    text = section.get(key, default) if default is not None else _get(section, key, where)
+    text = _get(section, key, where) if default is None else section.get(key, default)
     try:
         value = float(text)
     except ValueError:
