@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import time
 from collections.abc import Sequence
 from typing import Any, ClassVar
 
@@ -155,3 +156,32 @@ class ScaffoldedFamily(CountingFamily):
 
 
 scaffolded = ScaffoldedFamily()
+
+
+EVALUATING = "EVOPLAT_STUB_EVALUATING"
+"""A file path: the slow family appends a line to it at every ``evaluate_batch`` call, so that a
+test can wait until a process is evaluating (e.g. measuring evaluation cost) instead of
+sleeping a guessed time."""
+
+
+class SlowFamily(CountingFamily):
+    """The counting genome, whose evaluation takes ``seconds_per_genome`` per genome."""
+
+    name: ClassVar[str] = "slow"
+    params: ClassVar[tuple[ParamSpec, ...]] = (
+        *CountingFamily.params,
+        ParamSpec("seconds_per_genome", "float", 0.0, "evaluation time per genome", minimum=0.0),
+    )
+
+    def evaluate_batch(
+        self, genomes: Sequence[tuple[int, int]], params: Params
+    ) -> dict[str, np.ndarray]:
+        mark = os.environ.get(EVALUATING)
+        if mark:
+            with open(mark, "a", encoding="utf-8") as out:
+                out.write(f"{len(genomes)}\n")
+        time.sleep(params["seconds_per_genome"] * len(genomes))
+        return super().evaluate_batch(genomes, params)
+
+
+slow = SlowFamily()

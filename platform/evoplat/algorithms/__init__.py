@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from evoplat.algorithms._age_pareto import AgePareto
-from evoplat.algorithms._contract import Algorithm, Individual, Outcome
+from evoplat.algorithms._contract import MAX_POPULATION, Algorithm, Individual, Outcome
 from evoplat.algorithms._registry import ALGORITHMS, load_algorithm
 from evoplat.algorithms._scaffolding_lineages import ScaffoldingLineages
 from evoplat.algorithms._stochastic_pareto import StochasticPareto
@@ -18,6 +18,7 @@ from evoplat.algorithms._streams import (
 
 __all__ = [
     "ALGORITHMS",
+    "MAX_POPULATION",
     "RNG_MODES",
     "AgePareto",
     "Algorithm",

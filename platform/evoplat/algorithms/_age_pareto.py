@@ -15,7 +15,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from evoplat.algorithms._contract import Individual, Outcome
+from evoplat.algorithms._contract import MAX_POPULATION, Individual, Outcome
 from evoplat.algorithms._stochastic_pareto import StochasticPareto, _find_metric, _rounded
 from evoplat.errors import ParamError
 from evoplat.families import Family, Metrics, ParamSpec, resolve_params
@@ -28,7 +28,7 @@ class AgePareto(StochasticPareto):
     legacy_rng: ClassVar[bool] = True
     _metric_objectives: ClassVar[int] = 1
     params: ClassVar[tuple[ParamSpec, ...]] = (
-        ParamSpec("population", "int", 100, "population size", minimum=2),
+        ParamSpec("population", "int", 100, "population size", minimum=2, maximum=MAX_POPULATION),
         ParamSpec(
             "objective",
             "str",

@@ -18,6 +18,11 @@ from typing import Any, ClassVar
 from evoplat.families import Family, Metrics, ParamSpec, resolve_params
 from evoplat.records import LineageRecord
 
+MAX_POPULATION = 10_000
+"""The largest ``population`` an algorithm accepts (docs/job-files.md#limits): 50 times the
+dissertation's largest (200). Pareto selection compares every pair of a generation's genomes,
+so its memory grows with the square of the population (about 1.3 GB at the limit)."""
+
 
 @dataclass(frozen=True, slots=True)
 class Individual:

@@ -39,7 +39,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from evoplat.algorithms._contract import Algorithm, Individual, Outcome
+from evoplat.algorithms._contract import MAX_POPULATION, Algorithm, Individual, Outcome
 from evoplat.algorithms._streams import Stream, make_stream, restore_stream
 from evoplat.errors import ParamError
 from evoplat.families import Family, Metrics, ParamSpec, Scaffolding, resolve_params
@@ -51,7 +51,7 @@ class ScaffoldingLineages(Algorithm):
 
     name: ClassVar[str] = "scaffolding-lineages"
     params: ClassVar[tuple[ParamSpec, ...]] = (
-        ParamSpec("population", "int", 100, "population size", minimum=3),
+        ParamSpec("population", "int", 100, "population size", minimum=3, maximum=MAX_POPULATION),
         ParamSpec(
             "new_lineage_every",
             "int",

@@ -22,7 +22,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from evoplat.algorithms._contract import Algorithm, Individual, Outcome
+from evoplat.algorithms._contract import MAX_POPULATION, Algorithm, Individual, Outcome
 from evoplat.algorithms._streams import LegacyStream, Stream, make_stream, restore_stream
 from evoplat.errors import ParamError
 from evoplat.families import Family, Metrics, MetricSpec, ParamSpec, resolve_params
@@ -35,7 +35,7 @@ class StochasticPareto(Algorithm):
     legacy_rng: ClassVar[bool] = True
     _metric_objectives: ClassVar[int] = 2  # objectives that are metrics (P&TSM: only the first)
     params: ClassVar[tuple[ParamSpec, ...]] = (
-        ParamSpec("population", "int", 50, "population size", minimum=2),
+        ParamSpec("population", "int", 50, "population size", minimum=2, maximum=MAX_POPULATION),
         ParamSpec(
             "p_cc",
             "float",

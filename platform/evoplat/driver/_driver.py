@@ -370,7 +370,7 @@ class Driver:
         if requested == "segment":
             seconds = 0.0
         else:
-            ticket = Ticket("probe", (setup.family, fparams, population))
+            ticket = Ticket("probe", (setup.family, fparams, population), stop=self._stop.is_set)
             self.executor.submit(ticket)
             while not self.executor.wait([ticket], timeout=1.0):
                 if self._stop.is_set():
@@ -415,6 +415,7 @@ class Driver:
             context=[a.run.id for a in group],
             attempt=attempt,
             faults=faults,
+            stop=self._stop.is_set,
         )
         self._tickets.append(self.executor.submit(ticket))
 
@@ -444,6 +445,7 @@ class Driver:
                     int(active.execution["max_attempts"]),
                 ),
                 context=(active.run.id, program.generation, index, start),
+                stop=self._stop.is_set,
             )
             self._tickets.append(self.executor.submit(ticket))
         if not data:  # nothing to evaluate (the front filled the population)
@@ -583,6 +585,7 @@ class Driver:
             not exc.system and faults < max_attempts
         ):
             retry = Ticket(ticket.kind, ticket.args, ticket.context, ticket.attempt + 1, faults)
+            retry.stop = ticket.stop
             self._tickets.append(self.executor.submit(retry))
             return
         if ticket.kind == "advance" and len(run_ids) > 1:

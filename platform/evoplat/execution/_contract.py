@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import itertools
 from abc import ABC, abstractmethod
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -29,6 +29,11 @@ class Ticket:
     faults: int = 0
     """Earlier attempts that failed because the work raised (not because a worker died)."""
     id: int = field(default_factory=lambda: next(_ids))
+    stop: Callable[[], bool] | None = None
+    """The submitter's stop flag. Work run in the submitter's process (the inline executor)
+    checks it between steps and is abandoned once it is set: the ticket is then never done,
+    as a cancelled remote task would not be. Remote executors ignore it (the submitter cancels
+    their tasks instead)."""
 
 
 class TaskFailed(Exception):

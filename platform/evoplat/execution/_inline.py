@@ -26,8 +26,17 @@ class InlineExecutor(Executor):
         return 1
 
     def submit(self, ticket: Ticket) -> Ticket:
+        stop = ticket.stop
+        if stop is not None and stop():
+            return ticket  # never done: the submitter is stopping and cancels it
         try:
-            self._done[ticket.id] = (True, FUNCTIONS[ticket.kind](*ticket.args))
+            if stop is None:
+                value = FUNCTIONS[ticket.kind](*ticket.args)
+            else:
+                value = FUNCTIONS[ticket.kind](*ticket.args, stop=stop)
+            self._done[ticket.id] = (True, value)
+        except _work.Stopped:
+            pass  # abandoned half-way; like a cancelled task, it is never done
         except Exception as exc:  # a work unit's failure is reported, not raised here
             self._done[ticket.id] = (False, TaskFailed(_one_line(exc), _work.worker_name()))
         return ticket

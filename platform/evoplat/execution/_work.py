@@ -5,6 +5,10 @@
   together in lockstep batches (cheap families, where a Ray round trip per generation would
   cost more than the generation).
 * :func:`probe_cost` - measure what one evaluation batch costs, to choose between them.
+
+Each takes an optional ``stop`` flag; run in the submitter's process (the inline executor) they
+check it between steps and raise :class:`Stopped` once it is set, so that SIGTERM does not wait
+for a long task. On Ray the driver cancels the task instead.
 """
 
 from __future__ import annotations
@@ -12,7 +16,7 @@ from __future__ import annotations
 import os
 import socket
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -22,6 +26,20 @@ from evoplat.execution._guard import GenomeFailure, evaluate_guarded
 from evoplat.execution._program import RunProgram, Snapshot
 from evoplat.families import Family, Metrics, evaluate, load_family
 from evoplat.records import GenerationRecord
+
+PROBE_SECONDS = 2.0
+"""The probe times ever larger batches (1, 2, 4, ... genomes) until one is the whole population
+or together they took this long, and scales the last batch's time to the population: a costly
+family's probe costs seconds, not a generation on one worker."""
+
+
+class Stopped(Exception):
+    """The ``stop`` flag was set: the work unit was abandoned and has no result."""
+
+
+def _check(stop: Callable[[], bool] | None) -> None:
+    if stop is not None and stop():
+        raise Stopped
 
 
 def worker_name() -> str:
@@ -62,11 +80,14 @@ def evaluate_genomes(
     data: Sequence[bytes],
     cache: bool = True,
     attempts: int = 3,
+    *,
+    stop: Callable[[], bool] | None = None,
 ) -> EvaluationResult:
     """Decode and evaluate genomes given as the family's bytes."""
     start = time.perf_counter()
     family = load_family(family_ref)
     genomes = [family.decode(blob, params) for blob in data]
+    _check(stop)
     key = (family_ref, family.evaluation_key(params))
     metrics, failures, evaluated = _evaluate(family, key, params, data, genomes, cache, attempts)
     return EvaluationResult(
@@ -75,7 +96,12 @@ def evaluate_genomes(
 
 
 def advance_runs(
-    snapshots: Sequence[Snapshot], generations: int, cache: bool = True, attempts: int = 3
+    snapshots: Sequence[Snapshot],
+    generations: int,
+    cache: bool = True,
+    attempts: int = 3,
+    *,
+    stop: Callable[[], bool] | None = None,
 ) -> list[SegmentResult]:
     """Advance each run by up to ``generations`` generations.
 
@@ -90,6 +116,7 @@ def advance_runs(
     programs = [RunProgram.build(s) for s in snapshots]
     records: dict[int, list[GenerationRecord]] = {p.run_id: [] for p in programs}
     for _ in range(generations):
+        _check(stop)
         active = [p for p in programs if not p.finished]
         if not active:
             break
@@ -154,17 +181,42 @@ def _evaluate(
     return metrics, failures, len(genomes)
 
 
-def probe_cost(family_ref: str, params: dict[str, Any], batch: int) -> float:
-    """Seconds one ``evaluate_batch`` of ``batch`` typical genomes takes (after a warm-up)."""
+def probe_cost(
+    family_ref: str,
+    params: dict[str, Any],
+    batch: int,
+    *,
+    stop: Callable[[], bool] | None = None,
+) -> float:
+    """Seconds one ``evaluate_batch`` of ``batch`` typical genomes takes (after a warm-up).
+
+    Batches of 1, 2, 4, ... genomes are timed until one holds ``batch`` genomes or they took
+    :data:`PROBE_SECONDS` together; then the last one's time is scaled to ``batch`` genomes.
+    """
     family = load_family(family_ref)
     stream = DefaultStream.seeded(12345)
-    genomes = []
-    for _ in range(max(1, batch)):
-        genome, _ = family.initial(stream, params)
-        for _ in range(3):
-            genome, _ = family.mutate(genome, stream, params)
-        genomes.append(genome)
-    evaluate(family, genomes[:2], params)  # warm-up: imports, caches, simulator clients
-    start = time.perf_counter()
-    evaluate(family, genomes, params)
-    return time.perf_counter() - start
+    batch = max(1, batch)
+    genomes: list[Any] = []
+
+    def typical(count: int) -> list[Any]:
+        while len(genomes) < count:  # made as needed: a huge population is never made here
+            _check(stop)
+            genome, _ = family.initial(stream, params)
+            for _ in range(3):
+                genome, _ = family.mutate(genome, stream, params)
+            genomes.append(genome)
+        return genomes[:count]
+
+    evaluate(family, typical(min(2, batch)), params)  # warm-up: imports, caches, clients
+    size, spent = 1, 0.0
+    while True:
+        _check(stop)
+        size = min(size, batch)
+        sample = typical(size)
+        start = time.perf_counter()
+        evaluate(family, sample, params)
+        seconds = time.perf_counter() - start
+        spent += seconds
+        if size == batch or spent >= PROBE_SECONDS:
+            return seconds * batch / size
+        size *= 2

@@ -4,11 +4,25 @@ from __future__ import annotations
 
 from evoplat.jobs._expand import derive_seed, expand, grid_points, resolve_point
 from evoplat.jobs._overrides import apply_overrides, parse_value
-from evoplat.jobs._spec import EXECUTION_PARAMS, EXPERIMENT_PARAMS, JobSpec, load_job, parse_job
+from evoplat.jobs._spec import (
+    EXECUTION_PARAMS,
+    EXPERIMENT_PARAMS,
+    MAX_GENERATIONS,
+    MAX_GRID_POINTS,
+    MAX_REPLICATES,
+    MAX_RUNS,
+    JobSpec,
+    load_job,
+    parse_job,
+)
 
 __all__ = [
     "EXECUTION_PARAMS",
     "EXPERIMENT_PARAMS",
+    "MAX_GENERATIONS",
+    "MAX_GRID_POINTS",
+    "MAX_REPLICATES",
+    "MAX_RUNS",
     "JobSpec",
     "apply_overrides",
     "derive_seed",

@@ -16,7 +16,7 @@ from typing import Any
 from evoplat.algorithms import Algorithm, load_algorithm
 from evoplat.errors import JobFileError, ParamError
 from evoplat.families import Family, load_family
-from evoplat.jobs._spec import JobSpec
+from evoplat.jobs._spec import MAX_GENERATIONS, JobSpec
 from evoplat.records import NewRun
 
 _SEED_BITS = {"default": 63, "evs-legacy": 32}
@@ -69,11 +69,13 @@ def resolve_point(
             spec.source, exc.detail + where.get(key, ""), key=_key(key, point)
         ) from None
     if "experiment.generations" in point and (
-        isinstance(generations, bool) or not isinstance(generations, int) or generations < 0
+        isinstance(generations, bool)
+        or not isinstance(generations, int)
+        or not 0 <= generations <= MAX_GENERATIONS
     ):
         raise JobFileError(
             spec.source,
-            f"expected an integer >= 0, got {generations!r}",
+            f"expected an integer >= 0 and <= {MAX_GENERATIONS}, got {generations!r}",
             key="sweep.experiment.generations",
         )
     return {

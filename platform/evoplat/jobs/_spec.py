@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import copy
 import json
+import math
 import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -22,6 +23,18 @@ from evoplat.jobs._overrides import apply_overrides
 
 TABLES = ("experiment", "family", "algorithm", "sweep", "execution")
 
+# Limits (docs/job-files.md#limits): far above the dissertation's largest jobs (42 grid points,
+# 100 replicates, 6000 generations), low enough that a slip (a sweep of 10^8 points, 10^12
+# generations) is refused at once instead of filling memory or the database.
+MAX_GRID_POINTS = 100_000
+"""Grid points of a sweep: the product of its value lists' lengths."""
+MAX_RUNS = 1_000_000
+"""Runs of one experiment: grid points x replicates (or x explicit seeds)."""
+MAX_REPLICATES = 100_000
+"""Runs per grid point (``replicates``, or the length of ``seeds``)."""
+MAX_GENERATIONS = 10_000_000
+"""Generations per run (``generations``, also as a sweep value)."""
+
 EXPERIMENT_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("name", "str", None, "the experiment's name (unique in a database)"),
     ParamSpec("description", "str", "", "free text"),
@@ -33,14 +46,14 @@ EXPERIMENT_PARAMS: tuple[ParamSpec, ...] = (
         minimum=0,
         maximum=2**63 - 1,
     ),
-    ParamSpec("replicates", "int", 1, "runs per grid point", minimum=1, maximum=100_000),
+    ParamSpec("replicates", "int", 1, "runs per grid point", minimum=1, maximum=MAX_REPLICATES),
     ParamSpec(
         "generations",
         "int",
         None,
         "generations per run after the initial population",
         minimum=0,
-        maximum=10_000_000,
+        maximum=MAX_GENERATIONS,
     ),
     ParamSpec("rng", "str", "default", "random stream: default or evs-legacy", choices=RNG_MODES),
     ParamSpec(
@@ -184,6 +197,13 @@ def validate_document(document: Mapping[str, Any], source: str) -> JobSpec:
     if experiment["seeds"] is not None:
         if not experiment["seeds"]:
             raise JobFileError(source, "must list at least one seed", key="experiment.seeds")
+        if len(experiment["seeds"]) > MAX_REPLICATES:
+            raise JobFileError(
+                source,
+                f"{len(experiment['seeds'])} seeds, more than the limit of {MAX_REPLICATES} "
+                "runs per grid point (docs/job-files.md#limits)",
+                key="experiment.seeds",
+            )
         # Explicit seeds decide the number of runs per grid point; replicates is ignored.
         experiment["replicates"] = len(experiment["seeds"])
     if experiment["rng"] == "evs-legacy" and any(s >= 2**32 for s in experiment["seeds"] or ()):
@@ -212,6 +232,7 @@ def validate_document(document: Mapping[str, Any], source: str) -> JobSpec:
     execution = _resolve_table(EXECUTION_PARAMS, document.get("execution", {}), source, "execution")
 
     sweep = _sweep(document.get("sweep", {}), source)
+    _check_size(sweep, experiment, source)
     spec = JobSpec(
         source=source,
         experiment=experiment,
@@ -227,6 +248,29 @@ def validate_document(document: Mapping[str, Any], source: str) -> JobSpec:
     for point in grid_points(spec):
         resolve_point(spec, point, family, algorithm)
     return spec
+
+
+def _check_size(sweep: Mapping[str, list[Any]], experiment: Mapping[str, Any], source: str) -> None:
+    """Refuse a job above the grid-point and run limits, counted from the sweep's lengths
+    before anything is expanded (a sweep of 10^8 points is refused without making them)."""
+    points = math.prod(len(values) for values in sweep.values())
+    if points > MAX_GRID_POINTS:
+        sizes = " x ".join(str(len(values)) for values in sweep.values())
+        raise JobFileError(
+            source,
+            f"{points} grid points ({sizes} values), more than the limit of {MAX_GRID_POINTS}: "
+            "sweep fewer values or split the job (docs/job-files.md#limits)",
+            key="sweep",
+        )
+    runs = points * experiment["replicates"]
+    if runs > MAX_RUNS:
+        key = "experiment.seeds" if experiment["seeds"] is not None else "experiment.replicates"
+        raise JobFileError(
+            source,
+            f"{points} grid points x {experiment['replicates']} runs each = {runs} runs, more "
+            f"than the limit of {MAX_RUNS} per experiment (docs/job-files.md#limits)",
+            key=key,
+        )
 
 
 def _check_name(source: str, name: str) -> None:

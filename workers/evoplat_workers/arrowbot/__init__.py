@@ -20,13 +20,21 @@ __all__ = ["ArrowbotFamily", "ArrowbotGenome", "family"]
 
 _PROBABILITY_TOLERANCE = 1e-9
 
+# Limits (docs/job-files.md#limits), far above the dissertation's N = 10 and 100 steps.
+MAX_SEGMENTS = 40
+"""The largest N (``segments``): the genome holds N x N controller and sensor matrices."""
+MAX_STEPS = 1_000_000
+"""The most RK4 steps (``time_span / dt``) of one evaluation."""
+
 
 class ArrowbotFamily(Family[ArrowbotGenome]):
     """Arrowbots: N stacked segments, N target sensors, a ternary linear controller."""
 
     name: ClassVar[str] = "arrowbot"
     params: ClassVar[tuple[ParamSpec, ...]] = (
-        ParamSpec("segments", "int", 3, "N, the number of segments", minimum=1, maximum=40),
+        ParamSpec(
+            "segments", "int", 3, "N, the number of segments", minimum=1, maximum=MAX_SEGMENTS
+        ),
         ParamSpec(
             "p_morphology",
             "float",
@@ -194,6 +202,15 @@ class ArrowbotFamily(Family[ArrowbotGenome]):
                 )
         if params["dt"] > params["time_span"]:
             raise ParamError("dt", "a step no longer than time_span", params["dt"])
+        steps = params["time_span"] / params["dt"]
+        if steps > MAX_STEPS:
+            raise ParamError(
+                "time_span",
+                f"at most {MAX_STEPS} steps of dt",
+                has_got=False,
+                detail=f"time_span / dt = {steps:.6g} RK4 steps, more than the limit of "
+                f"{MAX_STEPS} (docs/job-files.md#limits)",
+            )
 
     def encode(self, genome: ArrowbotGenome, params: Params) -> bytes:
         return _genome.encode(genome)

@@ -74,6 +74,13 @@ _SIM_HELP: dict[str, str] = {
 # Options exposed under another name: tanh_sensors is the ``sensor_input`` choice.
 _RENAMED = {"tanh_sensors"}
 
+# Limits (docs/job-files.md#limits). The fleet (six robots) and the controller network are
+# fixed; what a job can grow is the simulation's length, and a batch keeps every step's E_p.
+MAX_STEPS = 100_000
+"""The most control steps (``steps``; 1040 = 52 s in the dissertation) of one simulation."""
+MAX_SUBSTEPS = 100
+"""The most physics steps per control step (``substeps``; 2 in the dissertation)."""
+
 
 def _simulator_params() -> tuple[ParamSpec, ...]:
     """One parameter per ``SimOptions`` field, with the [code] value as default."""
@@ -85,8 +92,10 @@ def _simulator_params() -> tuple[ParamSpec, ...]:
         kind = {int: "int", float: "float", bool: "bool", str: "str"}[hints[f.name]]
         choices = _options._CHOICES.get(f.name)
         minimum: float | None = None
+        maximum: float | None = None
         if f.name in ("steps", "substeps"):
             minimum = 1
+            maximum = MAX_STEPS if f.name == "steps" else MAX_SUBSTEPS
         elif f.name == "dt":
             minimum = 1e-6
         specs.append(
@@ -97,6 +106,7 @@ def _simulator_params() -> tuple[ParamSpec, ...]:
                 _SIM_HELP.get(f.name, "simulator option (see SimOptions)"),
                 choices=choices,
                 minimum=minimum,
+                maximum=maximum,
             )
         )
     return tuple(specs)

@@ -19,13 +19,19 @@ from evoplat_workers.grn._genome import GrnGenome
 
 __all__ = ["GrnFamily", "GrnGenome", "family"]
 
+# Limits (docs/job-files.md#limits), far above appendix A.1's N = 30 and 20 updates.
+MAX_GENES = 64
+"""The largest N (``size``): a genome holds N² weights."""
+MAX_STEPS = 1_000_000
+"""The most updates per perturbed start (``steps``)."""
+
 
 class GrnFamily(Family[GrnGenome]):
     """Boolean networks s(t+1) = sigma(A s(t)) that should settle into a target attractor."""
 
     name: ClassVar[str] = "grn"
     params: ClassVar[tuple[ParamSpec, ...]] = (
-        ParamSpec("size", "int", 10, "N, the number of genes", minimum=1, maximum=64),
+        ParamSpec("size", "int", 10, "N, the number of genes", minimum=1, maximum=MAX_GENES),
         ParamSpec(
             "initial",
             "str",
@@ -79,7 +85,14 @@ class GrnFamily(Family[GrnGenome]):
             "sigma(0): negative [code] (-1) or positive [text] (+1)",
             choices=("negative", "positive"),
         ),
-        ParamSpec("steps", "int", 20, "updates per perturbed start at most", minimum=1),
+        ParamSpec(
+            "steps",
+            "int",
+            20,
+            "updates per perturbed start at most",
+            minimum=1,
+            maximum=MAX_STEPS,
+        ),
         ParamSpec(
             "targets",
             "str",
