@@ -6,6 +6,9 @@ import sqlite3
 from pathlib import Path
 from typing import Any
 
+from evoplat.driver import Driver, submit
+from evoplat.execution import InlineExecutor
+from evoplat.jobs import load_job
 from evoplat.store import open_store
 
 
@@ -68,3 +71,16 @@ def recorded(db: Path) -> int:
             return int(conn.execute("SELECT count(*) FROM generations").fetchone()[0])
     except sqlite3.OperationalError:
         return 0
+
+
+def undisturbed(folder: Path, job: Path, name: str = "reference.db") -> str:
+    """The URL of a SQLite database in ``folder`` holding ``job`` run inline, undisturbed: the
+    results that a disturbed run of it must equal."""
+    url = f"sqlite:///{folder / name}"
+    store = open_store(url)
+    try:
+        exp, _ = submit(store, load_job(job))
+        Driver(store, InlineExecutor()).work(experiment_id=exp.id)
+    finally:
+        store.close()
+    return url

@@ -7,7 +7,8 @@ The hierarchy::
     │   ├── JobFileError           a job file or --set override: file, key, what was expected
     │   ├── ParamError             a family or algorithm parameter (raised by the contracts)
     │   ├── GenomeFormatError      a genome's JSON form or stored bytes cannot be decoded
-    │   └── NotFoundError          no such experiment, run, genome or family
+    │   ├── NotFoundError          no such experiment, run, genome or family
+    │   └── ExperimentExistsError  an experiment of that name is in the database already
     ├── StoreError                 the database (CLI exit status 1)
     │   ├── DatabaseUnavailableError   cannot connect / open
     │   ├── SchemaMismatchError    the database is at another schema revision
@@ -32,6 +33,7 @@ __all__ = [
     "EvaluationError",
     "EvoplatError",
     "ExecutionError",
+    "ExperimentExistsError",
     "GenomeFormatError",
     "InputError",
     "JobFileError",
@@ -125,6 +127,11 @@ class GenomeFormatError(InputError):
 
 class NotFoundError(InputError):
     """No experiment, run, genome or family of that name or id."""
+
+
+class ExperimentExistsError(InputError):
+    """An experiment of that name is in the database already (perhaps created a moment ago by
+    another submission of the same job: :func:`evoplat.driver.submit` checks)."""
 
 
 class StoreError(EvoplatError):

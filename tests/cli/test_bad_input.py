@@ -338,6 +338,7 @@ COMMANDS: dict[str, tuple[str, ...]] = {
 }
 READERS = ("status", "show", "export", "db check")
 WRITERS = ("run", "submit", "work", "resume")
+NOT_CREATING = ("work", "resume", "status", "show", "export")
 
 
 def argv(template: tuple[str, ...], *, db: str, job: Path, tmp: Path) -> list[str]:
@@ -611,11 +612,12 @@ DB_CASES: list[tuple[str, tuple[str, ...], int, tuple[str, ...]]] = [
     ("newer", (*COMMANDS, "db upgrade"), 1, NEWER),
     ("old", tuple(COMMANDS), 1, OLDER),
     ("foreign", (*COMMANDS, "db upgrade"), 1, FOREIGN),
-    ("empty", READERS, 1, NO_SCHEMA),
-    ("missing", ("status", "show", "export"), 2, ("no database at", "new.db", "--db")),
+    ("empty", (*READERS, "work", "resume"), 1, NO_SCHEMA),
+    # Only run and submit (and db upgrade) create a database: a mistyped --db creates nothing.
+    ("missing", NOT_CREATING, 2, ("no database at", "new.db", "--db")),
     ("missing", ("db check",), 1, ("no database at", "new.db", "evoplat db upgrade --db")),
-    ("nodir", ("status", "show", "export"), 2, ("no database at", "no-such-dir")),
-    ("nodir", WRITERS, 2, ("the directory", "no-such-dir", "does not exist")),
+    ("nodir", NOT_CREATING, 2, ("no database at", "no-such-dir")),
+    ("nodir", ("run", "submit"), 2, ("the directory", "no-such-dir", "does not exist")),
     ("notdb", (*COMMANDS, "db upgrade"), 1, ("runs.db", "file is not a database")),
 ]
 
@@ -653,7 +655,7 @@ PG_CASES: list[tuple[str, tuple[str, ...], int, tuple[str, ...]]] = [
     ("newer", (*COMMANDS, "db upgrade"), 1, NEWER),
     ("old", tuple(COMMANDS), 1, OLDER),
     ("foreign", (*COMMANDS, "db upgrade"), 1, FOREIGN),
-    ("empty", READERS, 1, NO_SCHEMA),
+    ("empty", (*READERS, "work", "resume"), 1, NO_SCHEMA),
 ]
 
 

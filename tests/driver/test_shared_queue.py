@@ -15,14 +15,13 @@ from pathlib import Path
 import psutil
 import pytest
 
-from evoplat.driver import Driver, submit
-from evoplat.execution import InlineExecutor
+from evoplat.driver import submit
 from evoplat.jobs import load_job
 from evoplat.store import open_store
 from evoplat.store._faults import VARIABLE
 
 from conftest import write_job
-from dbdump import assert_same_results
+from dbdump import assert_same_results, undisturbed
 
 pytestmark = [pytest.mark.slow, pytest.mark.crash]
 
@@ -46,15 +45,6 @@ population = 30
 """
 RUNS = 12
 LEASE = 4
-
-
-def reference_db(folder: Path, job: Path) -> str:
-    url = f"sqlite:///{folder / 'reference.db'}"
-    store = open_store(url)
-    exp, _ = submit(store, load_job(job))
-    Driver(store, InlineExecutor()).work(experiment_id=exp.id)
-    store.close()
-    return url
 
 
 def holders(url: str) -> dict[int, str | None]:
@@ -96,7 +86,7 @@ def test_four_drivers_one_killed_one_hung(
     tmp_path: Path, evoplat_bin: str, postgres_url: str
 ) -> None:
     job = write_job(tmp_path, JOB)
-    reference = reference_db(tmp_path, job)
+    reference = undisturbed(tmp_path, job)
     store = open_store(postgres_url)
     submit(store, load_job(job))
     store.close()
@@ -152,7 +142,7 @@ def test_four_drivers_one_killed_one_hung(
 
 def test_three_drivers_share_a_sqlite_file_on_one_host(tmp_path: Path, evoplat_bin: str) -> None:
     job = write_job(tmp_path, JOB.replace("generations = 1000", "generations = 300"))
-    reference = reference_db(tmp_path, job)
+    reference = undisturbed(tmp_path, job)
     url = f"sqlite:///{tmp_path / 'shared.db'}"
     store = open_store(url)
     submit(store, load_job(job))
@@ -183,7 +173,7 @@ def test_a_driver_hung_inside_a_write_does_not_block_its_runs(
     driver takes the run over - while it is still stopped. Woken, it finds the run taken."""
     one_run = JOB.replace("replicates = 6", "replicates = 1").replace("[0.0, 0.2]", "[0.2]")
     job = write_job(tmp_path, one_run)
-    reference = reference_db(tmp_path, job)
+    reference = undisturbed(tmp_path, job)
     store = open_store(postgres_url)
     submit(store, load_job(job))
     store.close()

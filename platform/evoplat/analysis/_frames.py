@@ -31,7 +31,7 @@ def _reader(source: Source) -> Iterator[StoreReader]:
         with source.snapshot() as reader:
             yield reader
         return
-    store = open_store(source, initialize=False)
+    store = open_store(source, read_only=True)
     try:
         with store.snapshot() as reader:
             yield reader

@@ -134,19 +134,27 @@ def _unexpected(exc: Exception, db: str | None) -> str:
     return mask_secrets(message, db or os.environ.get(ENV_VAR))
 
 
-def open_db(db: str | None, *, initialize: bool = True) -> SqlStore:
-    """The store at ``db``; a new SQLite file in a directory that does not exist is refused
-    (exit status 2) before anything is opened."""
+def open_db(db: str | None, *, initialize: bool = True, read_only: bool = False) -> SqlStore:
+    """The store at ``db`` (see :func:`evoplat.store.open_store`).
+
+    Args:
+        db: the ``--db`` option (``None``: ``$EVOPLAT_DB`` or the default).
+        initialize: whether the command may create the database (``run``, ``submit``); a new
+            SQLite file in a directory that does not exist is refused (exit status 2) before
+            anything is opened. Without it a missing file is refused (exit status 2).
+        read_only: the command only reads (``status``, ``show``, ``export``, ``replay``): it
+            never creates or writes anything, and it can read a database it may not write.
+    """
     url = resolve_url(db)
     path = sqlite_path(url)
-    if initialize and path is not None and not Path(path).exists():
+    if initialize and not read_only and path is not None and not Path(path).exists():
         folder = Path(path).parent
         if not folder.is_dir():
             raise InputError(
                 f"--db {url}: the directory {folder} does not exist (create it, or give "
                 "another --db)"
             )
-    return open_store(db, initialize=initialize)
+    return open_store(db, initialize=initialize, read_only=read_only)
 
 
 def db_hint(store: SqlStore, db: str | None) -> str:

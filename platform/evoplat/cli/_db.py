@@ -38,7 +38,7 @@ def check(db: DbOption = None, json_: JsonOption = False) -> None:
         raise fail(
             f"no database at {path} (evoplat db upgrade --db {shell_quote(path)} creates one)", 1
         )
-    store = SqlStore(url)
+    store = SqlStore(url, read_only=True)
     try:
         current, head, empty = store.schema()
     finally:

@@ -47,7 +47,7 @@ def replay(
     """
     if out_path is not None:
         _check_out(out_path)
-    store = open_db(db, initialize=False)
+    store = open_db(db, read_only=True)
     try:
         with store.snapshot() as reader:
             if run_id is None:

@@ -71,11 +71,26 @@ def _executor(inline: bool, ray_address: str | None, workers: int | None) -> Exe
 def _claimable(store: SqlStore, experiment_id: int | None, statuses: tuple[str, ...]) -> int:
     """Runs a driver could take now: with one of ``statuses``, or held by a dead driver."""
     runs = store.runs(experiment_id)
+    now = store.clock()
     return sum(
         1
         for r in runs
-        if r.status in statuses or (r.status == "running" and effective_status(r) != "running")
+        if r.status in statuses or (r.status == "running" and effective_status(r, now) != "running")
     )
+
+
+def _given_up(store: SqlStore, summary: WorkSummary) -> list[int]:
+    """The runs this driver stopped working (its lease lost) that nobody works on now: each
+    makes the command fail. A run another live driver took over, or finished, does not."""
+    if not summary.lost:
+        return []
+    now = store.clock()
+    left = []
+    for run_id in sorted(set(summary.lost)):
+        status = effective_status(store.run(run_id), now)
+        if status not in ("running", "finished", "failed"):
+            left.append(run_id)
+    return left
 
 
 def _maybe_executor(
@@ -135,6 +150,15 @@ def _drive(
             f"(see: evoplat status{db_hint(store, db)})",
             markup=False,
         )
+    given_up = _given_up(store, summary)
+    if given_up:
+        err.print(
+            f"{plural(len(given_up), 'run')} this driver had to give up "
+            f"({', '.join(map(str, given_up))}) are unfinished; continue with: evoplat resume"
+            f"{db_hint(store, db)}",
+            markup=False,
+        )
+    summary.given_up = given_up
     return summary
 
 
@@ -244,7 +268,7 @@ def run(
                 markup=False,
             )
         _report(summary, store, db, experiment)
-        if summary.failed:
+        if summary.failed or summary.given_up:
             raise typer.Exit(1)
     finally:
         if executor is not None:
@@ -302,7 +326,7 @@ def work(
     """Claim queued runs (and runs whose driver died) and work on them until none is left."""
     if inline and ray_address:
         raise fail("--inline and --ray-address exclude each other")
-    store = open_db(db)
+    store = open_db(db, initialize=False)  # a mistyped --db must not create a database
     try:
         exp = store.experiment(experiment) if experiment else None
         statuses = ("queued",)
@@ -318,7 +342,7 @@ def work(
             max_held=max_held,
         )
         _report(summary, store, db, exp)
-        if summary.failed:
+        if summary.failed or summary.given_up:
             raise typer.Exit(1)
     finally:
         store.close()
@@ -345,7 +369,7 @@ def resume(
     """
     if inline and ray_address:
         raise fail("--inline and --ray-address exclude each other")
-    store = open_db(db)
+    store = open_db(db, initialize=False)  # a mistyped --db must not create a database
     try:
         exp = store.experiment(experiment) if experiment else None
         statuses = ("interrupted",)
@@ -366,7 +390,7 @@ def resume(
             out.print(f"nothing to resume{note}", markup=False)
             return
         _report(summary, store, db, exp)
-        if summary.failed:
+        if summary.failed or summary.given_up:
             raise typer.Exit(1)
     finally:
         store.close()

@@ -44,13 +44,14 @@ def primary(run: RunRecord) -> tuple[str, float | None]:
     return name, value
 
 
-def run_json(run: RunRecord) -> dict[str, Any]:
+def run_json(run: RunRecord, now: float | None = None) -> dict[str, Any]:
+    """A run as JSON; ``now`` (the store's clock) judges whether its lease expired."""
     metric, best = primary(run)
     return {
         "run_id": run.id,
         "experiment": run.experiment,
         "experiment_id": run.experiment_id,
-        "status": effective_status(run),
+        "status": effective_status(run, now),
         "generation": run.generation,
         "generations": run.generations,
         "point": run.point,
@@ -73,15 +74,16 @@ def status(
     ] = None,
 ) -> None:
     """Experiments and runs: status, generation, best value of the first objective."""
-    store = open_db(db, initialize=False)
+    store = open_db(db, read_only=True)
     try:
         with store.snapshot() as reader:
             exps = [reader.experiment(experiment)] if experiment else reader.experiments()
             runs = {e.id: reader.runs(e.id) for e in exps}
+        now = store.clock()  # the clock leases are judged by
     finally:
         store.close()
     if json_:
-        print_json([run_json(r) for e in exps for r in runs[e.id]])
+        print_json([run_json(r, now) for e in exps for r in runs[e.id]])
         return
     if not exps:
         out.print(
@@ -94,7 +96,7 @@ def status(
             table.add_column(col)
         counts: dict[str, int] = {}
         for r in runs[e.id]:
-            st = effective_status(r)
+            st = effective_status(r, now)
             counts[st] = counts.get(st, 0) + 1
             metric, best = primary(r)
             gen = "-" if r.generation is None else str(r.generation)
@@ -117,7 +119,7 @@ def show(
     json_: JsonOption = False,
 ) -> None:
     """A run's parameters, progress and best genome (in its family's JSON form)."""
-    store = open_db(db, initialize=False)
+    store = open_db(db, read_only=True)
     try:
         with store.snapshot() as reader:
             run = reader.run(run_id)
@@ -128,11 +130,12 @@ def show(
                 ]
                 best_id = int(rows[0][5])  # type: ignore[call-overload]
                 best = reader.genomes(run.id, [best_id])[0]
+        now = store.clock()
     finally:
         store.close()
     family = load_family(run.params["family"]["name"])
     fparams = family.resolve({k: v for k, v in run.params["family"].items() if k != "name"})
-    info = run_json(run)
+    info = run_json(run, now)
     info["params"] = run.params
     info["summary"] = run.summary
     if best is not None:

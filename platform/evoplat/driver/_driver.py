@@ -80,6 +80,9 @@ class WorkSummary:
     failed: list[int] = field(default_factory=list)
     interrupted: list[int] = field(default_factory=list)
     lost: list[int] = field(default_factory=list)
+    """Runs whose lease this driver lost while working them."""
+    given_up: list[int] = field(default_factory=list)
+    """Of those, the ones nobody works on now (set by the caller that checks)."""
     generations: int = 0
     genomes: int = 0
     seconds: float = 0.0
@@ -559,6 +562,12 @@ class Driver:
         if self._active.pop(run_id, None) is not None:
             summary.lost.append(run_id)
             self.progress.finished(run_id, why)
+            # If the row still names this driver (its generation out of step, say), give it
+            # back: a run this driver no longer works must not look held by a live driver.
+            try:
+                self.store.release_runs(self.owner, [run_id], "interrupted")
+            except EvoplatError as exc:
+                log.warning("could not release run %s: %s", run_id, exc)
 
     def _failed(self, ticket: Ticket, exc: TaskFailed, summary: WorkSummary) -> None:
         if ticket.kind == "advance":

@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Any
 
 from evoplat import code_version
-from evoplat.errors import InputError, NotFoundError
+from evoplat.errors import ExperimentExistsError, InputError, NotFoundError
 from evoplat.jobs import JobSpec, expand
 from evoplat.records import ExperimentRecord, NewExperiment
 from evoplat.store import Store, dumps, loads
@@ -65,4 +65,12 @@ def submit(store: Store, spec: JobSpec) -> tuple[ExperimentRecord, bool]:
         seed=spec.experiment["seed"],
         runs=runs,
     )
-    return store.create_experiment(experiment), True
+    try:
+        return store.create_experiment(experiment), True
+    except ExperimentExistsError:
+        # Another submission created it since the check (a job array starting `evoplat run`
+        # on many nodes at once): the same job is that experiment; another job is refused.
+        existing = check_submittable(store, spec)
+        if existing is None:
+            raise
+        return existing, False

@@ -62,6 +62,16 @@ def schema_state(connection: Connection) -> SchemaState:
     return SchemaState(current=current, head=head_revision(), empty=not tables)
 
 
+_SCHEMA_LOCK = 0x65766F706C6174  # "evoplat"
+"""The Postgres advisory lock that serialises schema changes (one bigint key)."""
+
+
+def lock_schema(connection: Connection) -> None:
+    """Postgres: wait for other processes changing the schema; hold the lock until the
+    connection's transaction ends."""
+    connection.exec_driver_sql(f"SELECT pg_advisory_xact_lock({_SCHEMA_LOCK})")
+
+
 def known_revision(revision: str) -> bool:
     """Whether this evoplat's migrations include ``revision``."""
     script = ScriptDirectory.from_config(alembic_config())

@@ -9,15 +9,19 @@ the lock instead of failing. Postgres: claims use ``FOR UPDATE SKIP LOCKED``; sn
 
 from __future__ import annotations
 
+import functools
 import json
 import logging
+import os
+import sqlite3
 import threading
 import time
-from collections.abc import Iterator, Sequence
-from contextlib import contextmanager, suppress
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import closing, contextmanager, suppress
 from dataclasses import replace
 from pathlib import Path
-from typing import Any, cast
+from typing import Any, Concatenate, ParamSpec, TypeVar, cast
+from urllib.parse import quote
 
 from sqlalchemy import (
     ColumnElement,
@@ -40,6 +44,7 @@ from sqlalchemy.pool import QueuePool
 from evoplat._process import process_tag, tag_of_owner, this_process
 from evoplat.errors import (
     DatabaseUnavailableError,
+    ExperimentExistsError,
     InputError,
     LeaseLostError,
     NotFoundError,
@@ -58,7 +63,7 @@ from evoplat.records import (
     dumps_numbers,
 )
 from evoplat.store._contract import Store, StoreReader, TableName
-from evoplat.store._faults import crash_pending, crash_point
+from evoplat.store._faults import crash_pending, crash_point, disconnect_due
 from evoplat.store._models import (
     CheckpointRow,
     EvaluationFailure,
@@ -68,7 +73,13 @@ from evoplat.store._models import (
     Lineage,
     Run,
 )
-from evoplat.store._schema import known_revision, mismatch_message, schema_state, upgrade
+from evoplat.store._schema import (
+    known_revision,
+    lock_schema,
+    mismatch_message,
+    schema_state,
+    upgrade,
+)
 from evoplat.store._url import mask_url, resolve_url, sqlite_path
 
 log = logging.getLogger(__name__)
@@ -84,58 +95,260 @@ _lineages = cast(Table, Lineage.__table__)
 _ROW_BATCH = 5000
 _PG_ROWS_PER_INSERT = 1000
 
+RETRY_SECONDS = 60.0
+"""How long a Postgres store keeps trying an operation whose connection was lost (a
+terminated session, a restarting server) before it gives up with the database error."""
+
+_P = ParamSpec("_P")
+_T = TypeVar("_T")
+
+
+def _retried(
+    method: Callable[Concatenate[SqlStore, _P], _T],
+) -> Callable[Concatenate[SqlStore, _P], _T]:
+    """The store method, tried again (see :meth:`SqlStore.retry`) when its connection is lost.
+
+    Only for methods that may safely run again after a write whose commit landed unseen."""
+
+    @functools.wraps(method)
+    def retrying(self: SqlStore, /, *args: _P.args, **kwargs: _P.kwargs) -> _T:
+        return self.retry(lambda: method(self, *args, **kwargs))
+
+    return retrying
+
 
 def loads(value: str | None) -> Any:
     return None if value is None else json.loads(value)
 
 
-def open_store(db: str | None = None, *, initialize: bool = True) -> SqlStore:
+def open_store(
+    db: str | None = None, *, initialize: bool = True, read_only: bool = False
+) -> SqlStore:
     """Open the run database ``db`` (see :func:`resolve_url`) and check its schema.
 
-    An empty database (a new SQLite file, a Postgres database without tables) is brought to the
-    current schema when ``initialize`` is true; a database at another revision is refused.
+    Only with ``initialize`` (and not ``read_only``) is a database created: a SQLite file that
+    does not exist, or the schema of an empty database. Otherwise a missing SQLite file is
+    refused before anything is opened, so nothing is left behind (no file, no ``-wal``).
+
+    With ``read_only`` the store never writes (SQLite: ``query_only``, or the file opened
+    read-only when this user may not write it or its folder; Postgres: read-only sessions), so a
+    database another user owns can be read. When SQLite cannot keep the WAL index of such a
+    file (a read-only folder without its ``-shm``), the file is opened immutable and a warning
+    says, once per file, that the data may be stale.
 
     Raises:
-        DatabaseUnavailableError: the database cannot be reached.
+        NotFoundError: no SQLite file at the path, and the store may not create one.
+        DatabaseUnavailableError: the database cannot be reached, or a SQLite file (or its
+            folder) is not writable and the store is not ``read_only``.
         SchemaMismatchError: the database is at another schema revision.
     """
     url = resolve_url(db)
     path = sqlite_path(url)
-    if not initialize and path is not None and not Path(path).exists():
+    if path is not None and Path(path).is_dir():
+        raise InputError(f"--db {path}: a directory, not a SQLite file (give the file's path)")
+    if (read_only or not initialize) and path is not None and not Path(path).exists():
         raise NotFoundError(
             f"no database at {path} (evoplat run or evoplat submit creates one; or give --db)"
         )
-    store = SqlStore(url)
+    store = SqlStore(url, read_only=read_only)
     try:
-        store.check_schema(initialize=initialize)
+        store.retry(lambda: store.check_schema(initialize=initialize and not read_only))
     except BaseException:
         store.close()
         raise
     return store
 
 
+_IMMUTABLE_NOTED: set[str] = set()
+"""The SQLite files this process has said it opened immutable (it says so once per file)."""
+
+
+def _writable(path: str) -> bool:
+    """Whether this process may write the SQLite file ``path``, its ``-wal`` and ``-shm`` (if
+    they exist) and its folder (where SQLite creates and removes them)."""
+    folder = os.path.dirname(os.path.abspath(path))
+    files = [path, *(p for p in (path + "-wal", path + "-shm") if os.path.exists(p))]
+    return os.access(folder, os.W_OK | os.X_OK) and all(
+        os.access(f, os.R_OK | os.W_OK) for f in files
+    )
+
+
+def _access_problem(path: str) -> str | None:
+    """Why this user cannot write the SQLite file ``path`` (or create it), if permissions say."""
+    folder = os.path.dirname(os.path.abspath(path))
+    if os.path.isdir(path):
+        return f"{path} is a directory, not a SQLite file"
+    if not os.path.exists(path):
+        if not os.access(folder, os.W_OK | os.X_OK):
+            return f"cannot create {path}: its folder {folder} is not writable by this user"
+        return None
+    if not os.access(path, os.R_OK):
+        return f"database {path} cannot be read by this user"
+    if not _writable(path):
+        return (
+            f"database {path} is read-only for this user (the file or its folder {folder} is "
+            "not writable) and this command writes to it; work on a writable copy (evoplat "
+            "status, show, export and evoplat.analysis read it as it is)"
+        )
+    return None
+
+
+def _sqlite_reader_uri(path: str, shown: str) -> str:
+    """The ``file:`` URI a read-only store opens the SQLite file ``path`` with.
+
+    ``mode=rw`` plus ``PRAGMA query_only`` when this user may write the file and its folder: a
+    read-only connection could not remove the ``-wal`` and ``-shm`` it makes, so every reading
+    command would leave them behind. Otherwise ``mode=ro``; and when SQLite cannot keep the WAL
+    index even so (no ``-shm`` and a folder it cannot create one in), ``immutable=1``, which
+    reads the file as it is without the WAL, said once per file.
+    """
+    if not os.path.exists(path):
+        raise NotFoundError(f"no database at {path}")
+    base = "file:" + quote(os.path.abspath(path))
+    if _writable(path):
+        return base + "?mode=rw"
+    failure: sqlite3.Error | None = None
+    for query in ("mode=ro", "mode=ro&immutable=1"):
+        try:
+            with closing(sqlite3.connect(base + "?" + query, uri=True, timeout=30.0)) as conn:
+                conn.execute("SELECT count(*) FROM sqlite_master").fetchall()
+        except sqlite3.OperationalError as exc:
+            failure = failure or exc
+            continue
+        except sqlite3.DatabaseError as exc:  # e.g. "file is not a database"
+            raise DatabaseUnavailableError(f"database {shown}: {_first_line(exc)}") from None
+        if "immutable" in query and path not in _IMMUTABLE_NOTED:
+            _IMMUTABLE_NOTED.add(path)
+            log.warning("%s", _immutable_note(path))
+        return base + "?" + query
+    if not os.access(path, os.R_OK):
+        raise DatabaseUnavailableError(f"database {path} cannot be read by this user")
+    raise DatabaseUnavailableError(f"database {shown}: {_first_line(failure or Exception())}")
+
+
+def _immutable_note(path: str) -> str:
+    wal = path + "-wal"
+    unread = os.path.getsize(wal) if os.path.exists(wal) else 0
+    note = (
+        f"{path} is read as an immutable file (SQLite cannot create {os.path.basename(path)}"
+        "-shm in its read-only folder): if a run is writing to it, what is shown may be stale"
+    )
+    if unread:
+        note += (
+            f"; its -wal file holds {unread} bytes of recent commits that are not read (copy "
+            "the database with its -wal into a writable folder to see them)"
+        )
+    return note
+
+
 class SqlStore(Store):
     """The :class:`Store` contract on SQLAlchemy (SQLite or Postgres)."""
 
-    def __init__(self, url: str):
+    def __init__(self, url: str, *, read_only: bool = False):
+        """A store on ``url`` (connections are made when first needed).
+
+        With ``read_only`` nothing is ever written (see :func:`open_store`); a SQLite file is
+        opened at once, to choose how it can be read. Without it, a SQLite file that this user
+        may not write (or create) is refused at once, whatever the command would have written.
+
+        Raises:
+            DatabaseUnavailableError: the SQLite file cannot be read, or written (if not
+                ``read_only``).
+        """
         self._raw_url = url
         self.url = mask_url(url)
         self.dialect = url.split(":", 1)[0].split("+", 1)[0]
-        self._engine = self._make_engine(write=True)
-        self._read_engine = self._make_engine(write=False) if self.is_sqlite else self._engine
+        self.read_only = read_only
+        path = sqlite_path(url)
+        problem = None if path is None or read_only else _access_problem(path)
+        if problem is not None:
+            raise DatabaseUnavailableError(problem)
+        self._reader_uri = (
+            None if path is None or not read_only else _sqlite_reader_uri(path, self.url)
+        )
+        self._engine = self._make_engine(write=not read_only)
+        self._read_engine = (
+            self._make_engine(write=False) if self.is_sqlite and not read_only else self._engine
+        )
         self._dbapi: Any = self._engine.dialect.dbapi
-        self._sql = _hot_sql("?" if self.is_sqlite else "%s")
+        self._sql = _hot_sql_sqlite() if self.is_sqlite else _hot_sql_postgres()
         self._hot_lock = threading.Lock()
         self._hot: Any = None
+        self.retry_seconds = RETRY_SECONDS
+        self._retrying = threading.local()
+        self._reached = False  # whether a connection to the server ever succeeded
+        if not self.is_sqlite:
+            event.listen(self._engine, "connect", self._on_connect)
+        self._clock_checked = False
 
     @property
     def is_sqlite(self) -> bool:
         return self.dialect == "sqlite"
 
+    def _on_connect(self, _dbapi_conn: Any, _record: Any) -> None:
+        self._reached = True
+
+    # -- lost connections --------------------------------------------------------------------
+
+    def retry(self, operation: Callable[[], _T]) -> _T:
+        """``operation()``, tried again while its Postgres connection is lost.
+
+        A session that the server ends (``pg_terminate_backend``, a restart, a network cut)
+        raises :class:`DatabaseUnavailableError`; the operation is run again on a new
+        connection, with growing pauses, for up to :attr:`retry_seconds`. A server that was
+        never reached is not waited for (a wrong URL fails at once), and SQLite has no
+        connection to lose. The operation must be safe to repeat when its first commit
+        landed unseen. Nested calls are tried by the outermost only.
+        """
+        if self.is_sqlite or getattr(self._retrying, "active", False):
+            return operation()
+        self._retrying.active = True
+        try:
+            deadline = time.monotonic() + self.retry_seconds
+            pause = 0.05
+            while True:
+                try:
+                    return operation()
+                except DatabaseUnavailableError as exc:
+                    reached = self._reached or _session_ended_by_server(exc)
+                    if not reached or time.monotonic() + pause > deadline:
+                        raise
+                    log.warning("%s; trying again in %.2f s", exc, pause)
+                time.sleep(pause)
+                pause = min(2 * pause, 2.0)
+        finally:
+            self._retrying.active = False
+
+    def clock(self) -> float:
+        """Now, in seconds since the epoch, by the clock that leases are judged by: the
+        Postgres server's (so that drivers whose clocks disagree still agree on which lease
+        has expired), or this host's for SQLite (a file on one host)."""
+        if self.is_sqlite:
+            return time.time()
+        with self._read() as conn:
+            now = float(conn.execute(text(_SERVER_CLOCK)).scalar_one())
+        if not self._clock_checked:
+            self._clock_checked = True
+            skew = time.time() - now
+            if abs(skew) > _CLOCK_SKEW_WARNING:
+                log.warning(
+                    "this host's clock is %.0f s %s the database server's; leases are judged "
+                    "by the server's clock, but times shown from this host are off",
+                    abs(skew),
+                    "ahead of" if skew > 0 else "behind",
+                )
+        return now
+
     # -- engines -----------------------------------------------------------------------------
 
     def _make_engine(self, *, write: bool) -> Engine:
         if self.is_sqlite:
+            reader_uri = self._reader_uri
+
+            def _open_reader() -> Any:
+                assert reader_uri is not None
+                return sqlite3.connect(reader_uri, uri=True, timeout=30.0, check_same_thread=False)
+
             # A pool keeps connections open: closing the last connection to a WAL database
             # checkpoints and removes the WAL, which would cost a millisecond per transaction.
             engine = create_engine(
@@ -144,6 +357,7 @@ class SqlStore(Store):
                 pool_size=4,
                 max_overflow=8,
                 connect_args={"timeout": 30.0, "check_same_thread": False},
+                **({} if reader_uri is None else {"creator": _open_reader}),
             )
             begin = "BEGIN IMMEDIATE" if write else "BEGIN"
 
@@ -152,9 +366,13 @@ class SqlStore(Store):
                 dbapi_conn.isolation_level = None  # evoplat emits BEGIN itself (below)
                 cur = dbapi_conn.cursor()
                 cur.execute("PRAGMA busy_timeout = 30000")
-                cur.execute("PRAGMA journal_mode = WAL")
-                cur.execute("PRAGMA synchronous = NORMAL")
-                cur.execute("PRAGMA foreign_keys = ON")
+                if reader_uri is None:
+                    cur.execute("PRAGMA journal_mode = WAL")
+                    cur.execute("PRAGMA synchronous = NORMAL")
+                    cur.execute("PRAGMA foreign_keys = ON")
+                else:
+                    # No journal mode: setting one writes, and the file is in WAL already.
+                    cur.execute("PRAGMA query_only = ON")
                 cur.close()
 
             @event.listens_for(engine, "begin")
@@ -184,6 +402,8 @@ class SqlStore(Store):
             # loses nothing that was committed.
             with dbapi_conn.cursor() as cur:
                 cur.execute("SET synchronous_commit TO OFF")
+                if self.read_only:
+                    cur.execute("SET default_transaction_read_only TO on")
             dbapi_conn.commit()
 
         return engine
@@ -195,7 +415,7 @@ class SqlStore(Store):
                 if not self.is_sqlite:
                     conn.exec_driver_sql(_IDLE_WRITE_TIMEOUT)
                 yield conn
-        except OperationalError as exc:
+        except (OperationalError, self._dbapi.OperationalError) as exc:
             raise self._unavailable(exc) from exc
 
     @contextmanager
@@ -206,12 +426,14 @@ class SqlStore(Store):
                     conn = conn.execution_options(isolation_level="REPEATABLE READ")
                 with conn.begin():
                     yield conn
-        except OperationalError as exc:
+        except (OperationalError, self._dbapi.OperationalError) as exc:
             raise self._unavailable(exc) from exc
 
-    def _unavailable(self, exc: OperationalError) -> DatabaseUnavailableError:
-        first = str(exc.orig).strip().splitlines()[0] if exc.orig else str(exc).splitlines()[0]
-        return DatabaseUnavailableError(f"database {self.url}: {first}")
+    def _unavailable(self, exc: Exception) -> DatabaseUnavailableError:
+        # A SQLAlchemy error wraps the driver's (orig); one raised in a connect event is raw.
+        return DatabaseUnavailableError(
+            f"database {self.url}: {_first_line(getattr(exc, 'orig', None) or exc)}"
+        )
 
     @contextmanager
     def _hot_transaction(self) -> Iterator[Any]:
@@ -220,7 +442,7 @@ class SqlStore(Store):
             if self._hot is None:
                 try:
                     self._hot = self._engine.raw_connection()
-                except OperationalError as exc:
+                except (OperationalError, self._dbapi.OperationalError) as exc:
                     raise self._unavailable(exc) from exc
 
             raw = self._hot.dbapi_connection
@@ -265,39 +487,69 @@ class SqlStore(Store):
     # -- schema ------------------------------------------------------------------------------
 
     def check_schema(self, *, initialize: bool) -> None:
-        """Refuse a database at another revision; create the schema in an empty one."""
+        """Refuse a database at another revision; create the schema in an empty one.
+
+        A read-only store only reads (its transaction takes no write lock)."""
+        if self.read_only:
+            with self._read() as conn:
+                state = schema_state(conn)
+            if state.up_to_date:
+                return
+            raise SchemaMismatchError(mismatch_message(state, self.url))
         try:
             with self._engine.begin() as conn:
                 state = schema_state(conn)
                 if state.up_to_date:
                     return
+                if not self.is_sqlite:  # (SQLite: BEGIN IMMEDIATE holds the lock already)
+                    # Processes that open a new database at once create its schema one by
+                    # one: the first creates it, the others then find it created.
+                    lock_schema(conn)
+                    state = schema_state(conn)
+                    if state.up_to_date:
+                        return
                 if state.empty and state.current is None and initialize:
                     log.info("creating the evoplat schema in %s", self.url)
                     upgrade(conn)
                     return
-        except OperationalError as exc:
-            raise self._unavailable(exc) from exc
+        except (OperationalError, self._dbapi.OperationalError) as exc:
+            raise self._cannot_write(exc) from exc
         raise SchemaMismatchError(mismatch_message(state, self.url))
 
+    def _cannot_write(self, exc: Exception) -> DatabaseUnavailableError:
+        """The error of a failed first write: for a SQLite file that this user may not write
+        (or create), one line naming the file; otherwise the database's own error."""
+        path = sqlite_path(self._raw_url)
+        name = str(getattr(getattr(exc, "orig", exc), "sqlite_errorname", ""))
+        if path is not None and name.startswith(("SQLITE_READONLY", "SQLITE_CANTOPEN")):
+            problem = _access_problem(path)
+            if problem is not None:
+                return DatabaseUnavailableError(problem)
+        return self._unavailable(exc)
+
+    @_retried
     def upgrade_schema(self) -> tuple[str | None, str]:
         """Run every pending migration; returns (revision before, revision after)."""
         try:
             with self._engine.begin() as conn:
+                if not self.is_sqlite:
+                    lock_schema(conn)
                 before = schema_state(conn)
                 unknown = before.current is not None and not known_revision(before.current)
                 if unknown or (before.current is None and not before.empty):
                     raise SchemaMismatchError(mismatch_message(before, self.url))
                 upgrade(conn)
                 return before.current, schema_state(conn).head
-        except OperationalError as exc:
-            raise self._unavailable(exc) from exc
+        except (OperationalError, self._dbapi.OperationalError) as exc:
+            raise self._cannot_write(exc) from exc
 
+    @_retried
     def schema(self) -> tuple[str | None, str, bool]:
         """(current revision, head revision, empty) without changing anything."""
         try:
             with self._engine.connect() as conn:
                 state = schema_state(conn)
-        except OperationalError as exc:
+        except (OperationalError, self._dbapi.OperationalError) as exc:
             raise self._unavailable(exc) from exc
         return state.current, state.head, state.empty
 
@@ -308,20 +560,24 @@ class SqlStore(Store):
         with self._read() as conn:
             yield _Reader(conn)
 
+    @_retried
     def experiment(self, ref: str | int) -> ExperimentRecord:
         with self.snapshot() as r:
             return r.experiment(ref)
 
+    @_retried
     def experiments(self) -> list[ExperimentRecord]:
         with self.snapshot() as r:
             return r.experiments()
 
+    @_retried
     def runs(
         self, experiment_id: int | None = None, statuses: Sequence[str] | None = None
     ) -> list[RunRecord]:
         with self.snapshot() as r:
             return r.runs(experiment_id, statuses)
 
+    @_retried
     def run(self, run_id: int) -> RunRecord:
         with self.snapshot() as r:
             return r.run(run_id)
@@ -330,20 +586,24 @@ class SqlStore(Store):
         with self.snapshot() as r:
             yield from r.rows(table, run_ids)
 
+    @_retried
     def genomes(self, run_id: int, genome_ids: Sequence[int]) -> list[GenomeRecord]:
         with self.snapshot() as r:
             return r.genomes(run_id, genome_ids)
 
+    @_retried
     def ancestry(self, run_id: int, genome_id: int) -> list[GenomeRecord]:
         with self.snapshot() as r:
             return r.ancestry(run_id, genome_id)
 
+    @_retried
     def checkpoint(self, run_id: int) -> Checkpoint | None:
         with self.snapshot() as r:
             return r.checkpoint(run_id)
 
     # -- writing -----------------------------------------------------------------------------
 
+    @_retried
     def create_experiment(self, experiment: NewExperiment) -> ExperimentRecord:
         now = time.time()
         try:
@@ -380,7 +640,7 @@ class SqlStore(Store):
                     )
         except IntegrityError as exc:
             if "name" in str(exc.orig).lower() or "unique" in str(exc.orig).lower():
-                raise InputError(
+                raise ExperimentExistsError(
                     f'an experiment named "{experiment.name}" already exists in {self.url} '
                     "(choose another name with --name, or another --db)"
                 ) from None
@@ -398,22 +658,53 @@ class SqlStore(Store):
         expired: bool = False,
         takeover: Sequence[str] = (),
     ) -> list[RunRecord]:
-        if limit <= 0:
+        if limit <= 0 or not (statuses or expired or takeover):
             return []
-        now = time.time()
-        conds: list[ColumnElement[bool]] = [_runs.c.status.in_(list(statuses))] if statuses else []
-        if expired:
-            conds.append(and_(_runs.c.status == "running", _runs.c.lease_expires_at < now))
-        if takeover:
-            conds.append(and_(_runs.c.status == "running", _runs.c.lease_owner.in_(takeover)))
-        if not conds:
-            return []
-        query = select(_runs.c.id).where(or_(*conds)).order_by(_runs.c.id).limit(limit)
-        if experiment_id is not None:
-            query = query.where(_runs.c.experiment_id == experiment_id)
-        if not self.is_sqlite:
-            query = query.with_for_update(skip_locked=True)
+        # A claim whose commit landed unseen (the connection lost) is found again by its
+        # moment: the runs it took are running, held by ``owner``, with that heartbeat.
+        tried: list[float] = []
+
+        def claim() -> list[RunRecord]:
+            return self._claim_once(
+                owner, limit, lease_seconds, statuses, experiment_id, expired, takeover, tried
+            )
+
+        return self.retry(claim)
+
+    def _claim_once(
+        self,
+        owner: str,
+        limit: int,
+        lease_seconds: float,
+        statuses: Sequence[str],
+        experiment_id: int | None,
+        expired: bool,
+        takeover: Sequence[str],
+        tried: list[float],
+    ) -> list[RunRecord]:
         with self._write() as conn:
+            now = self._now(conn)
+            conds: list[ColumnElement[bool]] = (
+                [_runs.c.status.in_(list(statuses))] if statuses else []
+            )
+            if expired:
+                conds.append(and_(_runs.c.status == "running", _runs.c.lease_expires_at < now))
+            if takeover:
+                conds.append(and_(_runs.c.status == "running", _runs.c.lease_owner.in_(takeover)))
+            if tried:
+                conds.append(
+                    and_(
+                        _runs.c.status == "running",
+                        _runs.c.lease_owner == owner,
+                        _runs.c.heartbeat_at.in_(tried),
+                    )
+                )
+            tried.append(now)
+            query = select(_runs.c.id).where(or_(*conds)).order_by(_runs.c.id).limit(limit)
+            if experiment_id is not None:
+                query = query.where(_runs.c.experiment_id == experiment_id)
+            if not self.is_sqlite:
+                query = query.with_for_update(skip_locked=True)
             ids = list(conn.execute(query).scalars())
             if expired and not self.is_sqlite and len(ids) < limit:
                 freed = self._end_hung_holders(conn, now, ids, experiment_id)
@@ -485,6 +776,13 @@ class SqlStore(Store):
                 freed.update(runs)
         return freed
 
+    def _now(self, conn: Connection) -> float:
+        """Now by the clock leases are judged by (see :meth:`clock`), in ``conn``'s transaction."""
+        if self.is_sqlite:
+            return time.time()
+        return float(conn.execute(text(_SERVER_CLOCK)).scalar_one())
+
+    @_retried
     def undo_claim(self, owner: str, run: RunRecord) -> None:
         if run.claimed_from is None:
             raise ValueError(f"run {run.id}: not a record returned by claim_runs")
@@ -499,16 +797,17 @@ class SqlStore(Store):
                 .values(**run.claimed_from)
             )
 
+    @_retried
     def renew_leases(self, owner: str, run_ids: Sequence[int], lease_seconds: float) -> set[int]:
         if not run_ids:
             return set()
-        now = time.time()
         held = and_(
             _runs.c.id.in_(list(run_ids)),
             _runs.c.lease_owner == owner,
             _runs.c.status == "running",
         )
         with self._write() as conn:
+            now = self._now(conn)
             conn.execute(
                 update(_runs)
                 .where(held)
@@ -517,14 +816,28 @@ class SqlStore(Store):
             return set(conn.execute(select(_runs.c.id).where(held)).scalars())
 
     def record_generation(self, owner: str, record: GenerationRecord, lease_seconds: float) -> None:
-        try:
+        if self.is_sqlite:
             self._write_generation(owner, record, lease_seconds)
-        except DatabaseUnavailableError:
-            # The connection went away mid-write (e.g. another driver ended the sessions of
-            # this one, whose lease on some run had expired): if this run is still ours and
-            # the generation not written, write it again on a new connection.
-            if self._still_ours_after_lost_connection(owner, record.run_id, record.generation):
+            return
+
+        def write() -> None:
+            try:
                 self._write_generation(owner, record, lease_seconds)
+            except DatabaseUnavailableError:
+                # The connection went away mid-write (a terminated session, a restarting
+                # server, another driver ending this one's sessions): the commit may have
+                # landed. Landed, the write is done; if not, and the run is still ours, the
+                # DatabaseUnavailableError is raised again and the write tried again.
+                if self._still_ours_after_lost_connection(owner, record.run_id, record.generation):
+                    raise
+                log.warning(
+                    "run %s: the database connection was lost after generation %s was written; "
+                    "continuing",
+                    record.run_id,
+                    record.generation,
+                )
+
+        self.retry(write)
 
     def _write_generation(self, owner: str, record: GenerationRecord, lease_seconds: float) -> None:
         # The hot path: thousands of generations a minute across runs. It uses the DBAPI
@@ -532,7 +845,12 @@ class SqlStore(Store):
         # machinery would cost more than the writes themselves.
         now = time.time()
         run_id, g = record.run_id, record.generation
-        update_params: tuple[Any, ...] = (g, now + lease_seconds, now, run_id, owner)
+        # SQLite's lease times are this host's; Postgres's are the server's (see clock()).
+        update_params: tuple[Any, ...] = (
+            (g, now + lease_seconds, now, run_id, owner)
+            if self.is_sqlite
+            else (g, lease_seconds, run_id, owner)
+        )
         if g > 0:
             update_params += (g - 1,)
         genome_rows = [(run_id, *row) for row in record.genome_rows]
@@ -601,8 +919,15 @@ class SqlStore(Store):
                             pipeline.sync()  # killed once the statements ran, uncommitted
                         crash_point("record")  # (stopped: the statements sent, row locked)
                         cursor.execute("COMMIT")
+                        if disconnect_due("record"):
+                            pipeline.sync()  # committed; then the session ends, unread
+                            cursor.execute("SELECT pg_terminate_backend(pg_backend_pid())")
                     updated = 1
-                except self._dbapi.Error:
+                except self._dbapi.Error as exc:
+                    if connection.broken or isinstance(exc, self._dbapi.OperationalError):
+                        # The connection was lost, perhaps after the COMMIT landed: not a
+                        # lease problem (record_generation finds out what was written).
+                        raise
                     # The lease check (or an insert of a generation that is not ours to write,
                     # e.g. a duplicate) failed: report the lease or sequence problem.
                     with suppress(self._dbapi.Error):
@@ -658,6 +983,7 @@ class SqlStore(Store):
                 )
             ).first()
 
+    @_retried
     def _set_final(self, owner: str, run_id: int, status: str, error: str | None) -> None:
         now = time.time()
         with self._write() as conn:
@@ -679,6 +1005,7 @@ class SqlStore(Store):
     def fail_run(self, owner: str, run_id: int, error: str) -> None:
         self._set_final(owner, run_id, "failed", error)
 
+    @_retried
     def release_runs(self, owner: str, run_ids: Sequence[int], status: str) -> None:
         if not run_ids:
             return
@@ -697,22 +1024,46 @@ class SqlStore(Store):
         if not failures:
             return
         now = time.time()
-        with self._write() as conn:
-            conn.execute(
-                _failures.insert(),
-                [
-                    {
-                        "run_id": f.run_id,
-                        "generation": f.generation,
-                        "genome_id": f.genome_id,
-                        "attempt": f.attempt,
-                        "worker": f.worker,
-                        "error": f.error,
-                        "created_at": now,
-                    }
-                    for f in failures
-                ],
-            )
+        first = failures[0]
+        tried = False
+
+        def insert() -> None:
+            nonlocal tried
+            with self._write() as conn:
+                if (
+                    tried
+                    and conn.execute(
+                        select(func.count()).where(
+                            _failures.c.run_id == first.run_id,
+                            _failures.c.attempt == first.attempt,
+                            _failures.c.created_at == now,
+                        )
+                    ).scalar_one()
+                ):
+                    return  # the lost attempt's commit landed
+                tried = True
+                self._insert_failures(conn, failures, now)
+
+        self.retry(insert)
+
+    def _insert_failures(
+        self, conn: Connection, failures: Sequence[FailureRecord], now: float
+    ) -> None:
+        conn.execute(
+            _failures.insert(),
+            [
+                {
+                    "run_id": f.run_id,
+                    "generation": f.generation,
+                    "genome_id": f.genome_id,
+                    "attempt": f.attempt,
+                    "worker": f.worker,
+                    "error": f.error,
+                    "created_at": now,
+                }
+                for f in failures
+            ],
+        )
 
     def execute_raw_for_tests(self, sql: str) -> list[tuple[Any, ...]]:
         """Run one read-only SQL statement (tests and benchmarks only)."""
@@ -951,6 +1302,25 @@ def _id_list(ids: Sequence[int]) -> str:
     return "[" + ",".join(map(str, ids)) + "]"
 
 
+_ENDED_BY_SERVER = {"57P01", "57P02", "57P03"}
+"""Postgres SQLSTATEs of a session the server ended or would not start: admin_shutdown
+(``pg_terminate_backend``, a fast shutdown), crash_shutdown, cannot_connect_now (starting up)."""
+
+
+def _session_ended_by_server(exc: BaseException) -> bool:
+    """Whether ``exc`` (or what caused it) says that a server answered and then ended (or
+    would not yet start) the session, rather than that no server answers at the address."""
+    seen: BaseException | None = exc
+    while seen is not None:
+        for error in (seen, getattr(seen, "orig", None)):
+            if getattr(error, "sqlstate", None) in _ENDED_BY_SERVER:
+                return True
+            if error is not None and "server closed the connection" in str(error):
+                return True
+        seen = seen.__cause__
+    return False
+
+
 def _first_line(exc: BaseException) -> str:
     text = str(exc).strip()
     return text.splitlines()[0] if text else type(exc).__name__
@@ -996,12 +1366,37 @@ def _or_fail(update: str) -> str:
     return f"WITH advanced AS ({update} RETURNING 1) SELECT 1 / (SELECT count(*) FROM advanced)"
 
 
-def _hot_sql(p: str) -> dict[str, str]:
-    """The statements of :meth:`SqlStore.record_generation`, with placeholder ``p``."""
+_SERVER_CLOCK = "SELECT date_part('epoch', clock_timestamp())"
+"""Postgres: the server's clock, in seconds since the epoch (a double)."""
+
+_CLOCK_SKEW_WARNING = 5.0
+"""Seconds by which this host's clock may differ from the database server's unremarked."""
+
+
+def _hot_sql_sqlite() -> dict[str, str]:
+    """The statements of :meth:`SqlStore.record_generation` for SQLite: the lease times are
+    parameters (this host's clock)."""
     advance = (
-        f"UPDATE runs SET generation = {p}, lease_expires_at = {p}, heartbeat_at = {p} "
-        f"WHERE id = {p} AND lease_owner = {p} AND status = 'running' AND "
+        "UPDATE runs SET generation = ?, lease_expires_at = ?, heartbeat_at = ? "
+        "WHERE id = ? AND lease_owner = ? AND status = 'running' AND "
     )
+    return _hot_sql("?", advance)
+
+
+def _hot_sql_postgres() -> dict[str, str]:
+    """The statements of :meth:`SqlStore.record_generation` for Postgres: the lease times are
+    the server's clock (the parameter is the lease's length)."""
+    clock = "date_part('epoch', clock_timestamp())"
+    advance = (
+        f"UPDATE runs SET generation = %s, lease_expires_at = {clock} + %s, "
+        f"heartbeat_at = {clock} WHERE id = %s AND lease_owner = %s AND status = 'running' AND "
+    )
+    return _hot_sql("%s", advance)
+
+
+def _hot_sql(p: str, advance: str) -> dict[str, str]:
+    """The statements of :meth:`SqlStore.record_generation`, with placeholder ``p``; ``advance``
+    is the lease-checked update of the run's row, without its generation condition."""
     return {
         "advance_first": advance + "generation IS NULL",
         "advance": advance + f"generation = {p}",

@@ -68,6 +68,15 @@ def resolve_url(db: str | None) -> str:
             f"--db: unsupported driver {driver!r} in {mask_url(url)} (evoplat installs "
             f"{backend}+{_DRIVERS[backend][0]}; {_USAGE})"
         )
+    if backend == "sqlite" and "?" in url.partition("://")[2]:
+        # SQLAlchemy would take what follows for its own options (a file named "run?1.db"
+        # becomes "run"), warn about the ones it does not know, and still open read-write.
+        query = url.partition("?")[2]
+        raise InputError(
+            f"--db {mask_url(url)}: evoplat takes no query string in a SQLite path or URL "
+            f"(?{query}); give FILE or sqlite:///FILE (the reading commands open it read-only "
+            "by themselves; write a ? in a file name as %3F)"
+        )
     if backend == "sqlite" and parsed.database in (None, "", ":memory:"):
         raise InputError(
             f"--db: {url} is an in-memory database, which keeps nothing; give a file "
