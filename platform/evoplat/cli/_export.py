@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import contextlib
+import json
+import os
+import re
 import shutil
-import tempfile
 from collections.abc import Iterator
 from enum import StrEnum
 from pathlib import Path
@@ -20,14 +22,17 @@ from evoplat.analysis._frames import (
     _runs_frame,
     _selected_runs,
 )
-from evoplat.cli._common import DbOption, cli_errors, fail, open_db, out
-from evoplat.errors import CorruptRecordError, GenomeFormatError
+from evoplat.cli import _swap
+from evoplat.cli._common import DbOption, cli_errors, fail, one_line, open_db, out
+from evoplat.errors import CorruptRecordError, GenomeFormatError, InputError
 from evoplat.families import decode_stored, load_family
 from evoplat.records import RunRecord
-from evoplat.store import TABLE_COLUMNS, StoreReader
+from evoplat.store import TABLE_COLUMNS, SqlStore, StoreReader
+from evoplat.store._faults import crash_point
 
 TABLES = ("runs", "generations", "genomes", "population", "fronts", "lineages")
 _RUNS_PER_CHUNK = 20
+_EXPORT_FILE = re.compile(rf"^({'|'.join(TABLES)})\.(parquet|csv)(\.part\d+)?$")
 
 
 class Format(StrEnum):
@@ -38,43 +43,41 @@ class Format(StrEnum):
 @cli_errors
 def export(
     experiment: Annotated[str, typer.Argument(help="The experiment's name or id.")],
-    out_dir: Annotated[Path, typer.Option("--out", help="Directory to write the files into.")],
+    out_dir: Annotated[Path, typer.Option("--out", help="Folder to write into (replaced whole).")],
     db: DbOption = None,
     fmt: Annotated[Format, typer.Option("--format", help="File format.")] = Format.parquet,
 ) -> None:
     """Write runs, generations, genomes, population, fronts and lineages of an experiment.
 
-    Files are written to a temporary directory next to the target and moved into place only
-    when all are complete, so a failed export leaves nothing half-written.
+    The files are written into a new hidden folder beside ``--out``, which then replaces the
+    folder at ``--out`` whole, in one rename (:mod:`evoplat.cli._swap`). So ``--out`` holds
+    either the whole earlier export or the whole new one, whenever the export is killed or
+    fails (a full disk, a folder it may not write in: one line, exit status 1); a folder that
+    holds files no export wrote is refused (exit status 2) before anything is written.
     """
     if out_dir.exists() and not out_dir.is_dir():
         raise fail(f"--out {out_dir}: exists and is not a directory")
-    store = open_db(db, initialize=False)
-    created = [p for p in (out_dir, *out_dir.parents) if not p.exists()]  # made by this export
+    store = open_db(db, read_only=True)
     try:
         exp_name = store.experiment(experiment).name  # fails before anything is created
-        out_dir.mkdir(parents=True, exist_ok=True)
+        target = out_dir.absolute()
+        try:
+            target = out_dir.resolve()  # a symbolic link keeps pointing at the new export
+            had_export = _check_replaceable(out_dir, target)
+        except OSError as exc:
+            raise _cannot_write(out_dir, target, exc, "nothing was changed") from None
     except BaseException:
         store.close()
         raise
+    created = [p for p in target.parents if not p.exists()]  # made by this export
     done = False
-    tmp = Path(tempfile.mkdtemp(prefix=".evoplat-export-", dir=out_dir))
     try:
-        with store.snapshot() as reader:
-            runs = _selected_runs(reader, experiment, None)
-            counts = {}
-            for table in TABLES:
-                path = tmp / f"{table}.{fmt.value}"
-                try:
-                    counts[table] = _write_table(reader, table, runs, path, fmt)
-                except GenomeFormatError as exc:
-                    _raise_corrupt_genome(reader, runs, store.url, exc)
-        for table in TABLES:
-            name = f"{table}.{fmt.value}"
-            (tmp / name).replace(out_dir / name)
+        counts = _write_export(store, experiment, target, fmt)
         done = True
+    except OSError as exc:
+        kept = "the export that was there is unchanged" if had_export else "nothing was left there"
+        raise _cannot_write(out_dir, target, exc, kept) from None
     finally:
-        shutil.rmtree(tmp, ignore_errors=True)
         store.close()
         if not done:  # a failed export leaves no directory it made
             for made in created:
@@ -83,6 +86,67 @@ def export(
     out.print(f'exported experiment "{exp_name}" to {out_dir}/:', markup=False)
     for table in TABLES:
         out.print(f"  {table}.{fmt.value}: {counts[table]} rows", markup=False)
+
+
+def _is_export_file(name: str) -> bool:
+    """Whether an export writes files of this name (either format, part files included)."""
+    return _EXPORT_FILE.match(name) is not None
+
+
+def _check_replaceable(out_dir: Path, target: Path) -> bool:
+    """Refuse a folder that holds anything an export did not write: it is replaced whole.
+    Returns whether it holds an earlier export."""
+    if not target.is_dir() or not any(target.iterdir()):
+        return False
+    foreign = _swap.foreign_entries(target, _is_export_file)
+    if foreign:
+        shown = ", ".join(json.dumps(name, ensure_ascii=False) for name in foreign[:3])
+        more = f" and {len(foreign) - 3} more" if len(foreign) > 3 else ""
+        raise InputError(
+            f"--out {out_dir}: holds files that no export wrote ({shown}{more}); an export "
+            "replaces its folder whole, so give a new or empty folder, or one an earlier "
+            "export wrote"
+        )
+    return True
+
+
+def _write_export(store: SqlStore, experiment: str, target: Path, fmt: Format) -> dict[str, int]:
+    """Write the export beside ``target`` and switch it into place; the number of rows of each
+    table."""
+    target.parent.mkdir(parents=True, exist_ok=True)
+    _swap.remove_stale(target.parent, _is_export_file)
+    new = _swap.make_beside(target)
+    try:
+        counts = {}
+        with store.snapshot() as reader:
+            runs = _selected_runs(reader, experiment, None)
+            for table in TABLES:
+                path = new / f"{table}.{fmt.value}"
+                try:
+                    counts[table] = _write_table(reader, table, runs, path, fmt)
+                except GenomeFormatError as exc:
+                    _raise_corrupt_genome(reader, runs, store.url, exc)
+                crash_point("export-table")
+        _swap.sync_folder(new)
+        earlier = _swap.switch(new, target)
+    except BaseException:
+        _swap.remove_folder(new, _is_export_file)
+        raise
+    crash_point("export-switched")
+    with contextlib.suppress(OSError):  # the export is in place; a later one cleans up
+        _swap.sync_parent(target)
+        if earlier is not None:
+            _swap.remove_folder(earlier, _is_export_file)
+    return counts
+
+
+def _cannot_write(out_dir: Path, target: Path, exc: OSError, kept: str) -> typer.Exit:
+    """One line for a file-system error: where, why, and what ``--out`` holds now (``kept``)."""
+    reason = os.strerror(exc.errno) if exc.errno else one_line(str(exc)) or type(exc).__name__
+    where = Path(exc.filename).parent if isinstance(exc.filename, str) else target.parent
+    if where.name.startswith(_swap.PREFIX) or where == target:
+        where = target.parent  # the hidden folder beside --out, not a name to show
+    return fail(f"--out {out_dir}: cannot write the export in {where} ({reason}); {kept}", 1)
 
 
 def _raise_corrupt_genome(
