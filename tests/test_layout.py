@@ -7,6 +7,7 @@ import pkgutil
 import subprocess
 import sys
 import tomllib
+import types
 from pathlib import Path
 
 import yaml
@@ -62,20 +63,65 @@ def test_families_are_registered_as_entry_points() -> None:
     assert load_family("arrowbot").name == "arrowbot"
 
 
-def test_public_names() -> None:
-    """Every package's __all__ names exist, and no private module leaks into it."""
+def _public_modules() -> list[str]:
+    """Every package of evoplat and evoplat_workers, and evoplat's public top-level modules."""
     import evoplat
+    import evoplat_workers
 
-    for info in pkgutil.walk_packages(evoplat.__path__, "evoplat."):
-        if info.name.split(".")[-1].startswith("_") or not info.ispkg:
+    names = ["evoplat", "evoplat_workers"]
+    for root in (evoplat, evoplat_workers):
+        for info in pkgutil.walk_packages(root.__path__, root.__name__ + "."):
+            if not any(part.startswith("_") for part in info.name.split(".")):
+                names.append(info.name)
+    return names
+
+
+def _defined_public_names(module: types.ModuleType) -> set[str]:
+    """What a module offers: the public names it (or, for a package, one of its modules)
+    defines - classes, functions and constants - not what it imports from elsewhere."""
+    found = set()
+    for name, value in vars(module).items():
+        if name.startswith("_") or name == "annotations" or isinstance(value, types.ModuleType):
             continue
-        module = importlib.import_module(info.name)
-        names = getattr(module, "__all__", None)
-        assert names is not None, f"{info.name} has no __all__"
-        assert len(names) == len(set(names)), info.name
-        for name in names:
-            assert hasattr(module, name), f"{info.name}.__all__ names missing {name}"
-            assert not name.startswith("_"), name
+        home = getattr(value, "__module__", None)
+        if not isinstance(home, str):  # a constant: defined where it is found
+            home = module.__name__
+        if home == module.__name__ or home.startswith(module.__name__ + "."):
+            found.add(name)
+    return found
+
+
+def test_public_names() -> None:
+    """Every package's and public module's ``__all__`` is exactly what it offers, both ways:
+    each listed name exists, and each public name is listed (records.py and errors.py too)."""
+    modules = _public_modules()
+    assert {"evoplat.records", "evoplat.errors", "evoplat.store"} <= set(modules)
+    for name in modules:
+        module = importlib.import_module(name)
+        listed = getattr(module, "__all__", None)
+        assert listed is not None, f"{name} has no __all__"
+        assert len(listed) == len(set(listed)), f"{name}.__all__ repeats a name"
+        missing = [n for n in listed if not hasattr(module, n)]
+        assert not missing, f"{name}.__all__ names what it does not have: {missing}"
+        assert not [n for n in listed if n.startswith("_") and n != "__version__"], name
+        unlisted = sorted(_defined_public_names(module) - set(listed))
+        assert not unlisted, f"{name} offers names that its __all__ does not list: {unlisted}"
+
+
+def test_every_package_keeps_its_modules_to_itself() -> None:
+    """Each package with private modules has an import-linter contract that only it imports
+    them (test_import_boundaries checks them), so a new package cannot be forgotten."""
+    config = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    protected = {
+        tuple(c["protected_modules"]): c["allowed_importers"]
+        for c in config["tool"]["importlinter"]["contracts"]
+        if c["type"] == "protected"
+    }
+    for name in _public_modules():
+        module = importlib.import_module(name)
+        if name in ("evoplat", "evoplat_workers") or not hasattr(module, "__path__"):
+            continue
+        assert protected.get((f"{name}.*",)) == [name], f"no contract keeps {name}'s modules"
 
 
 def test_compose_file_has_every_role_and_the_commands_the_tests_run() -> None:

@@ -11,6 +11,24 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+__all__ = [
+    "RUN_STATUSES",
+    "Checkpoint",
+    "ExperimentRecord",
+    "FailureRecord",
+    "GenerationRecord",
+    "GenomeRecord",
+    "LineageRecord",
+    "NewExperiment",
+    "NewRun",
+    "RunRecord",
+    "RunSetup",
+    "dumps",
+    "dumps_numbers",
+    "genome_record",
+    "genome_row",
+]
+
 RUN_STATUSES = ("queued", "running", "interrupted", "finished", "failed")
 """Every status a run can have."""
 

@@ -14,11 +14,11 @@ from pathlib import Path
 
 import pytest
 
+from evoplat._faults import VARIABLE
 from evoplat.driver import Driver, submit
 from evoplat.execution import InlineExecutor
 from evoplat.jobs import load_job
 from evoplat.store import open_store
-from evoplat.store._faults import VARIABLE
 
 from conftest import write_job
 from dbdump import assert_same_results, recorded

@@ -15,10 +15,10 @@ from pathlib import Path
 import psutil
 import pytest
 
+from evoplat._faults import VARIABLE
 from evoplat.driver import submit
 from evoplat.jobs import load_job
 from evoplat.store import open_store
-from evoplat.store._faults import VARIABLE
 
 from conftest import write_job
 from dbdump import assert_same_results, undisturbed

@@ -13,8 +13,8 @@ from pathlib import Path
 import psycopg
 import pytest
 
+from evoplat._faults import VARIABLE
 from evoplat.store import open_store
-from evoplat.store._faults import VARIABLE
 
 from conftest import postgres_base_url, write_job
 from dbdump import assert_same_results, undisturbed

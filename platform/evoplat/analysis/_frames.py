@@ -45,7 +45,7 @@ def _experiment(reader: StoreReader, experiment: ExperimentRef) -> ExperimentRec
     return reader.experiment(experiment)
 
 
-def _selected_runs(
+def selected_runs(
     reader: StoreReader, experiment: ExperimentRef, runs: Sequence[int] | None
 ) -> list[RunRecord]:
     exp = _experiment(reader, experiment)
@@ -77,11 +77,11 @@ def flatten(params: dict[str, Any], prefix: str = "") -> dict[str, Any]:
 def runs_frame(source: Source, experiment: ExperimentRef) -> pd.DataFrame:
     """One row per run: id, status, progress, seed, and one column per parameter (dotted)."""
     with _reader(source) as reader:
-        records = _selected_runs(reader, experiment, None)
-    return _runs_frame(records)
+        records = selected_runs(reader, experiment, None)
+    return runs_table(records)
 
 
-def _runs_frame(records: Sequence[RunRecord]) -> pd.DataFrame:
+def runs_table(records: Sequence[RunRecord]) -> pd.DataFrame:
     rows = []
     for r in records:
         row: dict[str, Any] = {
@@ -108,11 +108,11 @@ def generations_frame(
     """One row per (run, generation): sizes, best genome, and every summary number
     (``best_error``, ``mu_l1``, ``mu_hamming``, ...)."""
     with _reader(source) as reader:
-        run_ids = [r.id for r in _selected_runs(reader, experiment, runs)]
-        return _generations_frame(reader, run_ids)
+        run_ids = [r.id for r in selected_runs(reader, experiment, runs)]
+        return generations_table(reader, run_ids)
 
 
-def _generations_frame(reader: StoreReader, run_ids: Sequence[int]) -> pd.DataFrame:
+def generations_table(reader: StoreReader, run_ids: Sequence[int]) -> pd.DataFrame:
     cols = TABLE_COLUMNS["generations"]
     rows = []
     for row in reader.rows("generations", run_ids):
@@ -136,11 +136,11 @@ def genomes_frame(
     """One row per genome: provenance, every metric, and ``genome`` (the family's JSON form,
     as text) when ``decode``."""
     with _reader(source) as reader:
-        selected = _selected_runs(reader, experiment, runs)
-        return _genomes_frame(reader, selected, decode=decode)
+        selected = selected_runs(reader, experiment, runs)
+        return genomes_table(reader, selected, decode=decode)
 
 
-def _genomes_frame(
+def genomes_table(
     reader: StoreReader, selected: Sequence[RunRecord], *, decode: bool
 ) -> pd.DataFrame:
     cols = TABLE_COLUMNS["genomes"]
@@ -196,11 +196,11 @@ def lineages_frame(
     lineage, born and ended generation, parent lineage, origin, and the lineage's values
     (``coefficient_0`` ... for the scaffolding coefficients). Empty for other algorithms."""
     with _reader(source) as reader:
-        run_ids = [r.id for r in _selected_runs(reader, experiment, runs)]
-        return _lineages_frame(reader, run_ids)
+        run_ids = [r.id for r in selected_runs(reader, experiment, runs)]
+        return lineages_table(reader, run_ids)
 
 
-def _lineages_frame(reader: StoreReader, run_ids: Sequence[int]) -> pd.DataFrame:
+def lineages_table(reader: StoreReader, run_ids: Sequence[int]) -> pd.DataFrame:
     columns = [c for c in TABLE_COLUMNS["lineages"] if c != "data"]
     rows = []
     for row in reader.rows("lineages", run_ids):
@@ -223,7 +223,7 @@ def _table_frame(
     source: Source, experiment: ExperimentRef, runs: Sequence[int] | None, table: Any
 ) -> pd.DataFrame:
     with _reader(source) as reader:
-        run_ids = [r.id for r in _selected_runs(reader, experiment, runs)]
+        run_ids = [r.id for r in selected_runs(reader, experiment, runs)]
         return pd.DataFrame(list(reader.rows(table, run_ids)), columns=list(TABLE_COLUMNS[table]))
 
 

@@ -20,8 +20,15 @@ from rich.console import Console
 from evoplat._shell import shell_quote
 from evoplat.cli._click import click_exceptions
 from evoplat.errors import EvoplatError, InputError
-from evoplat.store import SqlStore, open_store, resolve_url, sqlite_path
-from evoplat.store._url import ENV_VAR, mask_secrets, mask_url
+from evoplat.store import (
+    ENV_VAR,
+    SqlStore,
+    mask_secrets,
+    mask_url,
+    open_store,
+    resolve_url,
+    sqlite_path,
+)
 
 P = ParamSpec("P")
 R = TypeVar("R")

@@ -49,7 +49,7 @@ def check(db: DbOption = None, json_: JsonOption = False) -> None:
     elif ok:
         out.print(f"{store.url}: schema revision {current} (up to date)", markup=False)
     if not ok:
-        from evoplat.store._schema import SchemaState, mismatch_message
+        from evoplat.store import SchemaState, mismatch_message
 
         message = mismatch_message(SchemaState(current, head, empty), store.url)
         if json_:

@@ -15,12 +15,13 @@ from typing import Annotated, NoReturn, cast
 import pandas as pd
 import typer
 
-from evoplat.analysis._frames import (
-    _generations_frame,
-    _genomes_frame,
-    _lineages_frame,
-    _runs_frame,
-    _selected_runs,
+from evoplat._faults import crash_point
+from evoplat.analysis import (
+    generations_table,
+    genomes_table,
+    lineages_table,
+    runs_table,
+    selected_runs,
 )
 from evoplat.cli import _swap
 from evoplat.cli._common import DbOption, cli_errors, fail, one_line, open_db, out
@@ -28,7 +29,6 @@ from evoplat.errors import CorruptRecordError, GenomeFormatError, InputError
 from evoplat.families import decode_stored, load_family
 from evoplat.records import RunRecord
 from evoplat.store import TABLE_COLUMNS, SqlStore, StoreReader
-from evoplat.store._faults import crash_point
 
 TABLES = ("runs", "generations", "genomes", "population", "fronts", "lineages")
 _RUNS_PER_CHUNK = 20
@@ -119,7 +119,7 @@ def _write_export(store: SqlStore, experiment: str, target: Path, fmt: Format) -
     try:
         counts = {}
         with store.snapshot() as reader:
-            runs = _selected_runs(reader, experiment, None)
+            runs = selected_runs(reader, experiment, None)
             for table in TABLES:
                 path = new / f"{table}.{fmt.value}"
                 try:
@@ -178,16 +178,16 @@ def _raise_corrupt_genome(
 
 def _frames(reader: StoreReader, table: str, runs: list[RunRecord]) -> Iterator[pd.DataFrame]:
     if table == "runs":
-        yield _runs_frame(runs)
+        yield runs_table(runs)
         return
     for start in range(0, max(1, len(runs)), _RUNS_PER_CHUNK):
         part = runs[start : start + _RUNS_PER_CHUNK]
         if table == "generations":
-            yield _generations_frame(reader, [r.id for r in part])
+            yield generations_table(reader, [r.id for r in part])
         elif table == "genomes":
-            yield _genomes_frame(reader, part, decode=True)
+            yield genomes_table(reader, part, decode=True)
         elif table == "lineages":
-            yield _lineages_frame(reader, [r.id for r in part])
+            yield lineages_table(reader, [r.id for r in part])
         else:
             rows = list(reader.rows(table, [r.id for r in part]))  # type: ignore[arg-type]
             yield pd.DataFrame(rows, columns=list(TABLE_COLUMNS[table]))

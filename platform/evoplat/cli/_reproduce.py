@@ -21,8 +21,7 @@ from evoplat.cli._common import (
 from evoplat.cli._progress import DriverProgress
 from evoplat.driver import Driver, submit
 from evoplat.execution import InlineExecutor
-from evoplat.jobs import apply_overrides
-from evoplat.jobs._spec import validate_document
+from evoplat.jobs import apply_overrides, validate_document
 from evoplat.reproduce import (
     compare_run,
     job_document,

@@ -14,6 +14,7 @@ from evoplat.jobs._spec import (
     JobSpec,
     load_job,
     parse_job,
+    validate_document,
 )
 
 __all__ = [
@@ -32,4 +33,5 @@ __all__ = [
     "parse_job",
     "parse_value",
     "resolve_point",
+    "validate_document",
 ]

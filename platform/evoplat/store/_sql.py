@@ -41,6 +41,7 @@ from sqlalchemy import (
 from sqlalchemy.exc import IntegrityError, OperationalError
 from sqlalchemy.pool import QueuePool
 
+from evoplat._faults import crash_pending, crash_point, disconnect_due
 from evoplat._process import process_tag, tag_of_owner, this_process
 from evoplat.errors import (
     DatabaseUnavailableError,
@@ -63,7 +64,6 @@ from evoplat.records import (
     dumps_numbers,
 )
 from evoplat.store._contract import Store, StoreReader, TableName
-from evoplat.store._faults import crash_pending, crash_point, disconnect_due
 from evoplat.store._models import (
     CheckpointRow,
     EvaluationFailure,

@@ -16,7 +16,7 @@ from evoplat.families import Family, MetricSpec, ParamError, Params, ParamSpec, 
 from evoplat_workers.arrowbot import _evaluate, _genome, _variation
 from evoplat_workers.arrowbot._genome import ArrowbotGenome
 
-__all__ = ["ArrowbotFamily", "ArrowbotGenome", "family"]
+__all__ = ["MAX_SEGMENTS", "MAX_STEPS", "ArrowbotFamily", "ArrowbotGenome", "family"]
 
 _PROBABILITY_TOLERANCE = 1e-9
 

@@ -44,7 +44,10 @@ from evoplat_workers.assembly._options import SimOptions
 from evoplat_workers.assembly._scaffolding import AssemblyScaffolding
 
 __all__ = [
+    "MAX_STEPS",
+    "MAX_SUBSTEPS",
     "AssemblyFamily",
+    "AssemblyScaffolding",
     "Controller",
     "SimOptions",
     "coefficients_from_json",

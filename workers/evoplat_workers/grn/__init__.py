@@ -17,7 +17,7 @@ from evoplat.families import Family, MetricSpec, Params, ParamSpec, RandomStream
 from evoplat_workers.grn import _dynamics, _genome, _modularity, _variation
 from evoplat_workers.grn._genome import GrnGenome
 
-__all__ = ["GrnFamily", "GrnGenome", "family"]
+__all__ = ["MAX_GENES", "MAX_STEPS", "GrnFamily", "GrnGenome", "family"]
 
 # Limits (docs/job-files.md#limits), far above appendix A.1's N = 30 and 20 updates.
 MAX_GENES = 64
