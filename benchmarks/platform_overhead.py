@@ -21,6 +21,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+import sqlalchemy as sa
+
 from evoplat.algorithms import StochasticPareto
 from evoplat.driver import Driver, submit
 from evoplat.execution import ray_executor
@@ -87,11 +89,16 @@ def platform(job: str, db: Path, overrides: list[str]) -> tuple[float, float, An
     summary = Driver(store, executor).work(experiment_id=exp.id)
     executor.close()
     wall = time.perf_counter() - start
-    ((rows, members),) = store.execute_raw_for_tests(
-        "SELECT (SELECT count(*) FROM genomes) + 2 * (SELECT count(*) FROM generations), "
-        "(SELECT count(*) FROM population)"
-    )
     store.close()
+    engine = sa.create_engine(f"sqlite:///{db}")
+    with engine.connect() as conn:
+        ((rows, members),) = conn.execute(
+            sa.text(
+                "SELECT (SELECT count(*) FROM genomes) + 2 * (SELECT count(*) FROM generations), "
+                "(SELECT count(*) FROM population)"
+            )
+        ).all()
+    engine.dispose()
     return wall, ray_ready - start, summary, int(rows), int(members)
 
 

@@ -6,6 +6,8 @@ import sqlite3
 from pathlib import Path
 from typing import Any
 
+import sqlalchemy as sa
+
 from evoplat.driver import Driver, submit
 from evoplat.execution import InlineExecutor
 from evoplat.jobs import load_job
@@ -84,3 +86,14 @@ def undisturbed(folder: Path, job: Path, name: str = "reference.db") -> str:
     finally:
         store.close()
     return url
+
+
+def query(url: str, sql: str) -> list[tuple[Any, ...]]:
+    """The rows of one read-only SQL statement on the database at ``url`` (tests only: evoplat
+    itself never runs SQL text it is given)."""
+    engine = sa.create_engine(url)
+    try:
+        with engine.connect() as conn:
+            return [tuple(row) for row in conn.execute(sa.text(sql))]
+    finally:
+        engine.dispose()

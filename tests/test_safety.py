@@ -311,6 +311,12 @@ class SqlScan:
             name
             for name, values in self.module.bindings.items()
             if any("__table__" in ast.unparse(v) for _, v in values)
+        } | {  # the store's module of table handles (its attributes are Tables)
+            a.asname or a.name
+            for n in imports
+            if isinstance(n, ast.ImportFrom) and n.module == "evoplat.store"
+            for a in n.names
+            if a.name == "_tables"
         }
 
     def _index(self, node: ast.AST, scope: Scope, cls: ast.ClassDef | None) -> None:
@@ -572,8 +578,8 @@ ALLOWED: dict[tuple[str, str, str, str], str] = {
         "table",
     ): 'table names from the module constant TABLES = ("genomes", "generations")',
     (
-        "platform/evoplat/store/_sql.py",
-        "SqlStore._insert_many",
+        "platform/evoplat/store/_generation_write.py",
+        "GenerationWriter._insert_many",
         "identifier",
         "prefix",
     ): 'the "INSERT INTO table (columns)" half of a constant statement of _hot_sql, chosen by '
@@ -589,19 +595,12 @@ ALLOWED: dict[tuple[str, str, str, str], str] = {
     "sqlite_master of the database being migrated and executed again (the tables renamed by "
     "a regex that must match exactly once): it is schema text, no row value is in it",
     (
-        "platform/evoplat/store/_sql.py",
-        "SqlStore._insert_many",
+        "platform/evoplat/store/_generation_write.py",
+        "GenerationWriter._insert_many",
         "runtime",
         "call len()",
     ): "the number of rows in a chunk decides how many copies of the constant placeholder group "
     '"(%s, %s, ...)" the multi-row INSERT has; every value is a bound parameter',
-    (
-        "platform/evoplat/store/_sql.py",
-        "SqlStore.execute_raw_for_tests",
-        "runtime",
-        "parameter sql",
-    ): "a helper for tests and benchmarks (its name says so), read-only (a snapshot "
-    "transaction); no command or library function of evoplat calls it",
 }
 
 
@@ -624,11 +623,12 @@ def test_the_sql_scan_sees_every_call_site() -> None:
         for scope, _call, _sql in SqlScan(parse(path)).sites()
     }
     for where in [
-        ("platform/evoplat/store/_sql.py", "SqlStore._write_generation"),
-        ("platform/evoplat/store/_sql.py", "SqlStore._end_hung_holders"),
-        ("platform/evoplat/store/_sql.py", "SqlStore._insert_many"),
-        ("platform/evoplat/store/_sql.py", "SqlStore._make_engine._connect"),
-        ("platform/evoplat/store/_sql.py", "_Reader.ancestry"),
+        ("platform/evoplat/store/_generation_write.py", "GenerationWriter._write"),
+        ("platform/evoplat/store/_generation_write.py", "GenerationWriter._write_rows"),
+        ("platform/evoplat/store/_leases.py", "Leases._end_hung_holders"),
+        ("platform/evoplat/store/_generation_write.py", "GenerationWriter._insert_many"),
+        ("platform/evoplat/store/_database.py", "Database._make_engine._connect"),
+        ("platform/evoplat/store/_reader.py", "SnapshotReader.ancestry"),
         ("migrations/versions/0001_initial.py", "upgrade"),
         ("migrations/versions/0002_sqlite_rowid_tables.py", "_rebuild"),
     ]:

@@ -11,6 +11,7 @@ import signal
 import subprocess
 import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -21,7 +22,7 @@ from evoplat.jobs import load_job
 from evoplat.store import open_store
 
 from conftest import write_job
-from dbdump import assert_same_results, recorded
+from dbdump import assert_same_results, query, recorded
 
 pytestmark = [pytest.mark.slow, pytest.mark.crash]
 
@@ -76,18 +77,17 @@ def clock_reference(tmp_path_factory: pytest.TempPathFactory) -> str:
 
 
 def count_generations(url: str) -> int:
-    store = open_store(url, initialize=False)
-    try:
-        return int(store.execute_raw_for_tests("SELECT count(*) FROM generations")[0][0])
-    finally:
-        store.close()
+    return int(query(url, "SELECT count(*) FROM generations")[0][0])
 
 
 def assert_nothing_half_written(url: str) -> None:
     """Every recorded generation is whole: contiguous from 0 with its genomes, and the run's
     generation and checkpoint are its last."""
     store = open_store(url, initialize=False)
-    q = store.execute_raw_for_tests
+
+    def q(sql: str) -> list[tuple[Any, ...]]:
+        return query(url, sql)
+
     try:
         for run_id, generation in q("SELECT id, generation FROM runs"):
             gens = [

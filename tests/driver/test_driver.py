@@ -102,7 +102,7 @@ def test_a_run_whose_lease_is_taken_stops_at_once(sqlite_url: str, small_job: Pa
     stolen: list[int] = []
 
     def steal(record: GenerationRecord) -> None:
-        thief = SqlStore(store._raw_url)
+        thief = SqlStore(sqlite_url)
         thief.release_runs(driver.owner, [record.run_id], "queued")
         assert [r.id for r in thief.claim_runs("thief", limit=1, lease_seconds=600)] == [
             record.run_id

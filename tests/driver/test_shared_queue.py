@@ -21,7 +21,7 @@ from evoplat.jobs import load_job
 from evoplat.store import open_store
 
 from conftest import write_job
-from dbdump import assert_same_results, undisturbed
+from dbdump import assert_same_results, query, undisturbed
 
 pytestmark = [pytest.mark.slow, pytest.mark.crash]
 
@@ -56,11 +56,7 @@ def holders(url: str) -> dict[int, str | None]:
 
 
 def generations(url: str) -> int:
-    store = open_store(url, initialize=False)
-    try:
-        return int(store.execute_raw_for_tests("SELECT count(*) FROM generations")[0][0])
-    finally:
-        store.close()
+    return int(query(url, "SELECT count(*) FROM generations")[0][0])
 
 
 def start_driver(evoplat_bin: str, url: str) -> subprocess.Popen[str]:

@@ -16,6 +16,7 @@ from typing import Any
 
 import psutil
 import ray
+import sqlalchemy as sa
 from ray._private import ray_constants
 from ray.cluster_utils import Cluster
 
@@ -56,6 +57,15 @@ def lose(cluster: Cluster, node: Any) -> None:
     cluster.remove_node(node, allow_graceful=False)
 
 
+def recorded_generations(url: str) -> int:
+    engine = sa.create_engine(url)
+    try:
+        with engine.connect() as conn:
+            return int(conn.execute(sa.text("SELECT count(*) FROM generations")).scalar_one())
+    finally:
+        engine.dispose()
+
+
 def main() -> None:
     job, url = sys.argv[1], sys.argv[2]
     _loopback_only(True)
@@ -74,9 +84,8 @@ def main() -> None:
     summaries = []
     worker = threading.Thread(target=lambda: summaries.append(driver.work(experiment_id=exp.id)))
     worker.start()
-    watcher = open_store(url)
     deadline = time.monotonic() + 120
-    while int(watcher.execute_raw_for_tests("SELECT count(*) FROM generations")[0][0]) < 1500:
+    while recorded_generations(url) < 1500:
         assert time.monotonic() < deadline, "the job did not get far enough"
         time.sleep(0.05)
     # Remove a node that is working a task right now, so that work is lost for certain.
@@ -86,8 +95,7 @@ def main() -> None:
         busy = [node for node in nodes if working(node)]
         time.sleep(0.01)
     lose(cluster, busy[0])
-    removed_at = int(watcher.execute_raw_for_tests("SELECT count(*) FROM generations")[0][0])
-    watcher.close()
+    removed_at = recorded_generations(url)
     worker.join(timeout=300)
     (summary,) = summaries
     executor.close()

@@ -17,6 +17,8 @@ from evoplat.store import SqlStore, open_store
 from evoplat.store._models import Base
 from evoplat.store._schema import alembic_config, head_revision
 
+from dbdump import query
+
 FIXTURES = Path(__file__).parent / "fixtures"
 
 
@@ -32,8 +34,8 @@ def test_models_and_migrations_agree(db_url: str) -> None:
 
 def test_views_exist(db_url: str) -> None:
     store = open_store(db_url)
-    assert store.execute_raw_for_tests("SELECT count(*) FROM population") == [(0,)]
-    assert store.execute_raw_for_tests("SELECT count(*) FROM fronts") == [(0,)]
+    assert query(db_url, "SELECT count(*) FROM population") == [(0,)]
+    assert query(db_url, "SELECT count(*) FROM fronts") == [(0,)]
     store.close()
 
 

@@ -17,6 +17,8 @@ from evoplat.records import (
 )
 from evoplat.store import SqlStore, open_store
 
+from dbdump import query
+
 PARAMS = {
     "experiment": {"name": "e", "generations": 3, "rng": "default"},
     "family": {"name": "arrowbot", "segments": 2},
@@ -233,7 +235,7 @@ def test_concurrent_claims_never_share_a_run(db_url: str) -> None:
     got: dict[str, list[int]] = {}
 
     def claimer(name: str) -> None:
-        s = SqlStore(setup._raw_url)
+        s = SqlStore(db_url)
         mine: list[int] = []
         while True:
             runs = s.claim_runs(name, limit=3, lease_seconds=30)
@@ -265,7 +267,8 @@ def test_snapshot_reads_are_consistent(store: SqlStore) -> None:
     assert len(list(store.rows("generations", [run.id]))) == 2
 
 
-def test_population_and_fronts_views_match_the_reader(store: SqlStore) -> None:
+def test_population_and_fronts_views_match_the_reader(store: SqlStore, db_url: str) -> None:
+    store_url = db_url
     store.create_experiment(new_experiment(runs=1))
     (run,) = store.claim_runs("me", limit=1, lease_seconds=30)
     store.record_generation(
@@ -274,13 +277,15 @@ def test_population_and_fronts_views_match_the_reader(store: SqlStore) -> None:
     store.record_generation(
         "me", generation(run.id, 1, [genome(3, 1, 1)], [2, 3, 0, 1], [3, 1]), 30
     )
-    population = store.execute_raw_for_tests(
+    population = query(
+        store_url,
         f"SELECT run_id, generation, position, genome_id, in_front FROM population "
-        f"WHERE run_id = {run.id} ORDER BY generation, position"
+        f"WHERE run_id = {run.id} ORDER BY generation, position",
     )
-    fronts = store.execute_raw_for_tests(
+    fronts = query(
+        store_url,
         f"SELECT run_id, generation, position, population_position, genome_id FROM fronts "
-        f"WHERE run_id = {run.id} ORDER BY generation, position"
+        f"WHERE run_id = {run.id} ORDER BY generation, position",
     )
     assert [(*r[:4], bool(r[4])) for r in population] == list(store.rows("population", [run.id]))
     assert fronts == list(store.rows("fronts", [run.id]))

@@ -8,7 +8,8 @@ from __future__ import annotations
 from evoplat.records import dumps
 from evoplat.store._contract import TABLE_COLUMNS, Store, StoreReader, TableName
 from evoplat.store._schema import SchemaState, mismatch_message
-from evoplat.store._sql import SqlStore, loads, open_store
+from evoplat.store._sql import SqlStore, open_store
+from evoplat.store._tables import loads
 from evoplat.store._url import (
     DEFAULT_URL,
     ENV_VAR,
