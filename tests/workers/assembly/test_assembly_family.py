@@ -52,6 +52,8 @@ def test_public_names() -> None:
     assert set(assembly.__all__) == {
         "AssemblyFamily",
         "Controller",
+        "MAX_STEPS",
+        "MAX_SUBSTEPS",
         "SimOptions",
         "coefficients_from_json",
         "family",

@@ -41,13 +41,12 @@ from evoplat_workers.assembly._coefficients import (
 )
 from evoplat_workers.assembly._ctrnn import Controller
 from evoplat_workers.assembly._options import SimOptions
-from evoplat_workers.assembly._scaffolding import AssemblyScaffolding
+from evoplat_workers.assembly._scaffolding import AssemblyScaffolding as _AssemblyScaffolding
 
 __all__ = [
     "MAX_STEPS",
     "MAX_SUBSTEPS",
     "AssemblyFamily",
-    "AssemblyScaffolding",
     "Controller",
     "SimOptions",
     "coefficients_from_json",
@@ -219,7 +218,7 @@ class AssemblyFamily(Family[Controller]):
 
     def scaffolding(self, params: Params) -> Scaffolding:
         """F_P is the goal; F_S combines the components with a lineage's coefficients."""
-        return AssemblyScaffolding()
+        return _AssemblyScaffolding()
 
     def replay_page(self, genome: Controller, params: Params, title: str) -> str:
         """The simulation of ``genome`` as one offline HTML page: a 3-D animation of the parts,

@@ -30,15 +30,21 @@ from typing import Any
 
 import numpy as np
 
-from evoplat_workers.assembly._actuators import FUEL_BUDGET
 from evoplat_workers.assembly._ctrnn import Controller
+from evoplat_workers.assembly._fitness import (
+    PAIR_OF_ROBOT,
+    coherence,
+    fuel_left,
+    positioning,
+    speed_gate,
+)
 from evoplat_workers.assembly._options import SimOptions
+from evoplat_workers.assembly._sensors import light_positions
 from evoplat_workers.assembly._world import (
     PART_LENGTH,
-    PART_ORIENTATIONS,
-    PART_POSITIONS,
     PART_RADIUS,
-    light_sources_at_start,
+    light_offsets,
+    rotation_matrices,
 )
 
 __all__ = ["ReplayData", "replay_data", "replay_figures", "replay_page"]
@@ -49,11 +55,8 @@ EVERY = 5
 VIEW_RADIUS = 30.0
 """Robots farther than this from the parts' mean position are left out of the view's ranges."""
 
-EP_START = 375.0
-V_LIMIT = 10.0
 _RING = 24  # segments of a cylinder's rim
 _PAIR_COLOURS = ("#d62728", "#2ca02c", "#1f77b4")  # light colour k = 0, 1, 2
-_PAIR_OF_ROBOT = (0, 0, 1, 1, 2, 2)
 _PAIRS = ((0, 1), (2, 3), (4, 5))
 _DIGITS = 3  # coordinates are rounded to 0.001 in the page: it keeps the file small
 
@@ -97,19 +100,6 @@ class ReplayData:
     bounds: np.ndarray
 
 
-def _rotations(q: np.ndarray) -> np.ndarray:
-    """(..., 3, 3) rotation matrices of (..., 4) unit quaternions (x, y, z, w)."""
-    x, y, z, w = (q[..., i] for i in range(4))
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
-            np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
-            np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
-        ],
-        -2,
-    )
-
-
 def replay_data(
     trace: dict[str, np.ndarray], options: SimOptions, every: int = EVERY
 ) -> ReplayData:
@@ -117,34 +107,24 @@ def replay_data(
     steps = int(trace["tether_on"].shape[0])
     frames = np.unique(np.append(np.arange(0, steps + 1, max(1, every)), steps))
     action = np.minimum(frames, steps - 1)  # the step that starts at the frame (the last: T - 1)
-    rot = _rotations(trace["part_orientation"][frames])
+    rot = rotation_matrices(trace["part_orientation"][frames])
     # A PyBullet cylinder's axis is its local z.
     axis = rot[..., :, 2]
-    start_rot = _rotations(PART_ORIENTATIONS)
-    offsets = np.einsum(
-        "pji,pkj->pki", start_rot, light_sources_at_start() - PART_POSITIONS[:, None, :]
-    )  # light positions in the part's frame
     part_pos = trace["part_position"][frames]
-    lights = part_pos[:, :, None, :] + np.einsum("fpij,pkj->fpki", rot, offsets)
+    lights = light_positions(part_pos, rot, light_offsets())  # as the robots' sensors see them
     robot_pos = trace["robot_position"][frames]
 
     ep = np.asarray(trace["ep"], dtype=np.float64)
-    if options.f_p_form == "final":
-        f_p_ungated = np.maximum(0.0, EP_START - ep[1:])
-    else:
-        f_p_ungated = ep[0] - np.minimum.accumulate(ep)[1:]
+    f_p_ungated = positioning(ep[0], ep[1:], np.minimum.accumulate(ep)[1:], options.f_p_form)
     used = np.asarray(trace["fuel_used"], dtype=np.float64)
-    fuel = (
-        2.0 - 2.0 * used / FUEL_BUDGET if options.f_f_form == "code" else 1.0 - used / FUEL_BUDGET
-    )
+    fuel = fuel_left(used, options.f_f_form)
     welded = np.asarray(trace["welded"], dtype=bool)
     components = {"f_p_ungated": f_p_ungated}
     running = {name: _per_step(trace, f"{name}_t", steps) for name in ("v_max", "f_l", "f_x")}
     v_run = running["v_max"]
     if v_run is not None:
-        gate = v_run < V_LIMIT
-        components["f_p"] = np.where(gate, f_p_ungated, 0.0)
-        components["f_c"] = np.where(gate, (V_LIMIT - v_run) / V_LIMIT, 0.0)
+        components["f_p"] = np.where(speed_gate(v_run), f_p_ungated, 0.0)
+        components["f_c"] = coherence(v_run)
         components["v_max"] = v_run
     for name in ("f_l", "f_x"):
         values = running[name]
@@ -252,7 +232,7 @@ def _frame_traces(data: ReplayData, f: int) -> list[dict[str, Any]]:
             "marker": {
                 "symbol": ["diamond" if w else "circle" for w in welded_robot],
                 "size": 7,
-                "color": [_PAIR_COLOURS[_PAIR_OF_ROBOT[r]] for r in range(6)],
+                "color": [_PAIR_COLOURS[PAIR_OF_ROBOT[r]] for r in range(6)],
                 "line": {"color": "black", "width": 1},
             },
         }
@@ -318,7 +298,7 @@ def replay_figures(data: ReplayData, title: str) -> tuple[Any, Any]:
             mode="markers",
             marker=first[3]["marker"],
             name="robots (diamond: welded)",
-            text=[f"robot {r}, pair {_PAIR_OF_ROBOT[r]}" for r in range(6)],
+            text=[f"robot {r}, pair {PAIR_OF_ROBOT[r]}" for r in range(6)],
             hoverinfo="text",
         )
     )

@@ -74,6 +74,13 @@ from evoplat_workers.assembly._actuators import FUEL_BUDGET, WHEEL_BUDGET, tethe
 from evoplat_workers.assembly._actuators import thrust as thrust_law
 from evoplat_workers.assembly._actuators import wheels as wheel_law
 from evoplat_workers.assembly._ctrnn import Controller, ControllerBatch
+from evoplat_workers.assembly._fitness import (
+    PAIR_OF_ROBOT,
+    coherence,
+    fuel_left,
+    positioning,
+    speed_gate,
+)
 from evoplat_workers.assembly._options import SimOptions
 from evoplat_workers.assembly._sensors import (
     light_output,
@@ -111,12 +118,10 @@ COMPONENTS = (
     "ep_final",
     "ep_min",
 )
-V_LIMIT = 10.0
-EP_START = 375.0
 WELD_FORCE = 1e9
 _A = slice(0, None, 2)  # robots 0, 2, 4: the first of each pair
 _B = slice(1, None, 2)
-_PAIR_OF_ROBOT = np.array([0, 0, 1, 1, 2, 2])
+_PAIR_OF_ROBOT = np.array(PAIR_OF_ROBOT)
 _BODIES = (*PART_IDS, *ROBOT_IDS)
 # No world axis separates a robot's centre from a part's by more than this while their
 # bounding boxes (getAABB) overlap: a part's box reaches at most the half-diagonal of its
@@ -394,21 +399,16 @@ def _simulate(
             trace.setdefault("f_x_t", []).append(_robot_sum(prox_sum / (t + 1))[0])
 
     v = np.array(v_max)
-    if options.f_p_form == "final":
-        ungated = np.maximum(0.0, EP_START - ep[:, -1])
-    else:
-        ungated = ep[:, 0] - ep.min(axis=1)
-    fuel = (
-        2.0 - 2.0 * used / FUEL_BUDGET if options.f_f_form == "code" else 1.0 - used / FUEL_BUDGET
-    )
+    ungated = positioning(ep[:, 0], ep[:, -1], ep.min(axis=1), options.f_p_form)
+    fuel = fuel_left(used, options.f_f_form)
     return {
-        "f_p": np.where(v < V_LIMIT, ungated, 0.0),
+        "f_p": np.where(speed_gate(v), ungated, 0.0),
         "f_p_ungated": ungated,
         "f_l": _robot_sum(light_sum / steps),
         "f_x": _robot_sum(prox_sum / steps),
         "f_a": ever.sum(axis=1).astype(np.float64),
         "f_f": _robot_sum(fuel),
-        "f_c": np.where(v < V_LIMIT, (V_LIMIT - v) / V_LIMIT, 0.0),
+        "f_c": coherence(v),
         "v_max": v,
         "ep_final": ep[:, -1].copy(),
         "ep_min": ep.min(axis=1),
