@@ -64,6 +64,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 from itertools import chain
 from typing import Any
 
@@ -73,6 +74,7 @@ import pybullet as pb
 from evoplat_workers.assembly._actuators import FUEL_BUDGET, WHEEL_BUDGET, tether_tension
 from evoplat_workers.assembly._actuators import thrust as thrust_law
 from evoplat_workers.assembly._actuators import wheels as wheel_law
+from evoplat_workers.assembly._adhesion import adhesion as _adhesion
 from evoplat_workers.assembly._ctrnn import Controller, ControllerBatch
 from evoplat_workers.assembly._fitness import (
     PAIR_OF_ROBOT,
@@ -118,7 +120,6 @@ COMPONENTS = (
     "ep_final",
     "ep_min",
 )
-WELD_FORCE = 1e9
 _A = slice(0, None, 2)  # robots 0, 2, 4: the first of each pair
 _B = slice(1, None, 2)
 _PAIR_OF_ROBOT = np.array(PAIR_OF_ROBOT)
@@ -200,12 +201,85 @@ def _surface_speed(states: list[Any]) -> float:
     return fastest
 
 
-def _overlap(a: tuple[Any, Any], b: tuple[Any, Any]) -> bool:
-    return all(a[0][i] <= b[1][i] and b[0][i] <= a[1][i] for i in range(3))
-
-
 class _BoundViolated(Exception):
     """A contact where the speed bound said none was possible (its velocities were not read)."""
+
+
+@dataclass
+class _Worlds:
+    """A batch of worlds between two control steps: what each step reads and changes."""
+
+    ids: list[int]
+    net: ControllerBatch
+    used: np.ndarray  # (W, 6) fuel used
+    wheel: np.ndarray  # (W, 6, 3) wheel speeds
+    tension: np.ndarray  # (W, 3) what the tether sensors read
+    welds: list[dict[tuple[int, int], int]]  # per world: (robot, part) -> constraint id
+    welded: np.ndarray  # (W, 6, 2) the welds, as an array
+    ever: np.ndarray  # (W, 6) robots that have ever been welded
+    v_max: list[float]  # the fastest relative speed at a contact so far
+    touching: list[set[tuple[int, int]]]  # the bodies in contact after the last step
+    light_sum: np.ndarray  # (W, 6) running sums of the F_L and F_X terms
+    prox_sum: np.ndarray
+    ep: np.ndarray  # (W, T + 1) E_p of every state
+    bound: np.ndarray  # (W,) a bound on every surface speed, valid where ``known``
+    known: np.ndarray
+    l0: np.ndarray | None = None  # luminosity at the start
+    length_prev: np.ndarray | None = None  # the tethers' lengths at the last step
+
+    @classmethod
+    def start(cls, controllers: Sequence[Controller], options: SimOptions) -> _Worlds:
+        count = len(controllers)
+        ids = clients(count)
+        for client in ids:
+            build(client, options)
+        return cls(
+            ids=ids,
+            net=ControllerBatch(controllers, ROBOTS),
+            used=np.zeros((count, ROBOTS)),
+            wheel=np.zeros((count, ROBOTS, 3)),
+            tension=np.zeros((count, 3)),
+            welds=[{} for _ in range(count)],
+            welded=np.zeros((count, ROBOTS, PARTS), dtype=bool),
+            ever=np.zeros((count, ROBOTS), dtype=bool),
+            v_max=[0.0] * count,
+            touching=[set() for _ in range(count)],
+            light_sum=np.zeros((count, ROBOTS)),
+            prox_sum=np.zeros((count, ROBOTS)),
+            ep=np.zeros((count, options.steps + 1)),
+            bound=np.zeros(count),  # every body is at rest at the start
+            known=np.ones(count, dtype=bool),
+        )
+
+
+@dataclass
+class _Reading:
+    """The bodies' state at the start of a control step, as the sensors see it."""
+
+    pos: np.ndarray
+    orn: np.ndarray
+    part_pos: np.ndarray
+    part_rot: np.ndarray
+    robot_pos: np.ndarray
+    robot_rot: np.ndarray
+    lights: np.ndarray
+
+
+@dataclass
+class _Actuation:
+    """What the motors do in one control step, and which PyBullet calls that takes."""
+
+    forces: list[Any]  # (W, 6, 3) as lists, for PyBullet
+    torques: list[Any]
+    robot_pos: list[Any]
+    push: list[list[bool]]  # a force to apply (robot)
+    twist: list[list[bool]]  # a torque to apply
+    adhesive: np.ndarray  # (W, 6) adhesion on
+    candidate: np.ndarray | None  # (W, 6, 2) welds that may be made
+    adhere: list[bool]  # worlds where a weld may be made or destroyed
+    need: list[bool]  # worlds whose velocities are read before the step (a contact is possible)
+    kick: list[float]  # per world: the most any applied force changes a speed in the step
+    tether_on: np.ndarray
 
 
 def _simulate(
@@ -215,199 +289,245 @@ def _simulate(
     *,
     shortcuts: bool = True,
 ) -> dict[str, np.ndarray]:
-    count = len(controllers)
-    steps, dt = options.steps, options.dt
-    ids = clients(count)
-    for client in ids:
-        build(client, options)
-    net = ControllerBatch(controllers, ROBOTS)
+    """Every world of the batch, control step by control step: read the state, sense, control,
+    actuate, step the physics and look at the contacts; then the fitness components."""
+    worlds = _Worlds.start(controllers, options)
     offsets = light_offsets()
     directions = thruster_directions(options.thruster_direction)
+    for t in range(options.steps + 1):
+        reading = _read(worlds, t, options, offsets, trace)
+        if t == options.steps:
+            break
+        sensors, clearance = _sense(worlds, reading, options)
+        motors = worlds.net.step(sensors, tanh_sensors=options.tanh_sensors)
+        act = _actuate(worlds, reading, motors, clearance, directions, options, shortcuts)
+        for w, client in enumerate(worlds.ids):
+            _step_world(worlds, w, client, reading, act, options)
+        worlds.ever |= worlds.welded.any(axis=2)
+        if trace is not None:
+            _record_step(trace, worlds, act, t)
+    return _components(worlds, options)
+
+
+def _read(
+    worlds: _Worlds,
+    t: int,
+    options: SimOptions,
+    offsets: np.ndarray,
+    trace: dict[str, list[Any]] | None,
+) -> _Reading:
+    """The bodies' positions and orientations, the light sources', and E_p at state ``t``."""
+    pos, orn = _read_state(worlds.ids)
+    rot = rotation_matrices(orn)  # elementwise: the same numbers as per body
+    reading = _Reading(
+        pos=pos,
+        orn=orn,
+        part_pos=pos[:, :PARTS],
+        part_rot=rot[:, :PARTS],
+        robot_pos=pos[:, PARTS:],
+        robot_rot=rot[:, PARTS:],
+        lights=light_positions(pos[:, :PARTS], rot[:, :PARTS], offsets),
+    )
+    worlds.ep[:, t] = positioning_error(
+        reading.lights, squared=options.positioning_error == "squared"
+    )
+    if trace is not None:
+        _record(trace, pos, orn, worlds.ep[0, t])
+    return reading
+
+
+def _sense(
+    worlds: _Worlds, reading: _Reading, options: SimOptions
+) -> tuple[np.ndarray, np.ndarray]:
+    """The 10 sensors of every robot (and the robots' clearance from the parts); adds this
+    step's F_L and F_X terms to their sums."""
+    prox, clearance = proximity_and_gap(
+        reading.part_pos,
+        reading.part_rot,
+        reading.robot_pos,
+        reading.robot_rot,
+        sensor_spheres=options.sensor_spheres,
+    )
+    text_light = options.light_output == "text"
+    lum = luminosity(reading.lights, reading.robot_pos, ROBOT_COLOURS, text=text_light)
+    if worlds.l0 is None:
+        worlds.l0 = lum.copy()
+    light = light_output(lum, worlds.l0, text=text_light)
+    sensors = np.empty((len(worlds.ids), ROBOTS, 10))
+    sensors[..., 0:3] = prox
+    sensors[..., 3] = light
+    sensors[..., 4] = worlds.welded.sum(axis=2)
+    sensors[..., 5:8] = worlds.wheel / WHEEL_BUDGET
+    sensors[..., 8] = 1.0 - 2.0 * worlds.used / FUEL_BUDGET
+    sensors[..., 9] = worlds.tension[:, _PAIR_OF_ROBOT] / 50.0
+    worlds.light_sum += light if options.f_l_form == "text" else np.maximum(light + 2.0, 0.0)
+    worlds.prox_sum += prox[..., 0] if options.f_x_form == "text" else 1.0 - prox[..., 0]
+    return sensors, clearance
+
+
+def _actuate(
+    worlds: _Worlds,
+    reading: _Reading,
+    motors: np.ndarray,
+    clearance: np.ndarray,
+    directions: np.ndarray,
+    options: SimOptions,
+    shortcuts: bool,
+) -> _Actuation:
+    """The motors' forces and torques (thrusters, wheels, tethers), the adhesion they ask for,
+    and which PyBullet calls are needed to do it."""
+    dt = options.dt
+    robot_pos, robot_rot, part_pos = reading.robot_pos, reading.robot_rot, reading.part_pos
+    force, worlds.used = thrust_law(np.ascontiguousarray(motors[..., 0]), worlds.used, dt)
+    torque, worlds.wheel = wheel_law(np.ascontiguousarray(motors[..., 1:4]), worlds.wheel, dt)
+    diff = robot_pos[:, _B] - robot_pos[:, _A]
+    length = np.sqrt(np.add.reduce(diff * diff, axis=-1))
+    if worlds.length_prev is None:
+        worlds.length_prev = length
+    pull, on = tether_tension(motors[:, _A, 5], motors[:, _B, 5], length, worlds.length_prev)
+    worlds.length_prev = length
+    worlds.tension = np.where(on, pull, worlds.tension) if options.tether_sensor_holds else pull
     # rotate(R, d) for the fixed body-frame directions: R[..., :, i] * d_i summed as rotate does.
     d0, d1, d2 = (np.ascontiguousarray(directions[:, i : i + 1]) for i in range(3))
-    text_light = options.light_output == "text"
-    used = np.zeros((count, ROBOTS))
-    wheel = np.zeros((count, ROBOTS, 3))
-    tension = np.zeros((count, 3))
-    welds: list[dict[tuple[int, int], int]] = [{} for _ in range(count)]
-    welded = np.zeros((count, ROBOTS, PARTS), dtype=bool)  # the welds, as an array
-    ever = np.zeros((count, ROBOTS), dtype=bool)
-    v_max = [0.0] * count
-    touching: list[set[tuple[int, int]]] = [set() for _ in range(count)]
-    light_sum = np.zeros((count, ROBOTS))
-    prox_sum = np.zeros((count, ROBOTS))
-    ep = np.zeros((count, steps + 1))
-    l0: np.ndarray | None = None
-    length_prev: np.ndarray | None = None
-    bound = np.zeros(count)  # every body is at rest at the start
-    known = np.ones(count, dtype=bool)
-    apply_force, apply_torque = pb.applyExternalForce, pb.applyExternalTorque
-    get_velocity, step, get_contacts = pb.getBaseVelocity, pb.stepSimulation, pb.getContactPoints
-    world_frame = pb.WORLD_FRAME
-    for t in range(steps + 1):
-        pos, orn = _read_state(ids)
-        rot = rotation_matrices(orn)  # elementwise: the same numbers as per body
-        part_pos, part_rot = pos[:, :PARTS], rot[:, :PARTS]
-        robot_pos, robot_rot = pos[:, PARTS:], rot[:, PARTS:]
-        lights = light_positions(part_pos, part_rot, offsets)
-        ep[:, t] = positioning_error(lights, squared=options.positioning_error == "squared")
-        if trace is not None:
-            _record(trace, pos, orn, ep[0, t])
-        if t == steps:
-            break
-        prox, clearance = proximity_and_gap(
-            part_pos, part_rot, robot_pos, robot_rot, sensor_spheres=options.sensor_spheres
+    along = robot_rot[..., :, 0] * d0 + robot_rot[..., :, 1] * d1 + robot_rot[..., :, 2] * d2
+    forces = force[..., None] * along
+    tug = pull[..., None] * (diff / length[..., None])
+    forces[:, _A] += tug
+    forces[:, _B] -= tug
+    torques = rotate(robot_rot, torque)
+    adhesive = motors[..., 4] > 0
+
+    # Only the PyBullet calls that do something: a force or torque that is not zero, and the
+    # adhesion of worlds where a weld may be made or destroyed (the order of the calls within
+    # a world is unchanged, so the constraint ids and the solver's order are too).
+    welded = worlds.welded
+    candidate: np.ndarray | None = None
+    if adhesive.any():
+        candidate = adhesive[..., None] & ~welded
+        if options.adhesion_test == "aabb":
+            # Pairs whose bounding boxes cannot overlap (see _AABB_REACH): no getAABB.
+            gap = np.abs(robot_pos[:, :, None, :] - part_pos[:, None, :, :]).max(axis=3)
+            if shortcuts:
+                candidate &= ~(gap > _AABB_REACH)
+        adhere = candidate.any(axis=2) | (~adhesive & welded.any(axis=2))
+    else:
+        adhere = np.asarray(welded.any(axis=2))
+    # Where no contact is possible in this step, the velocities before it are not needed.
+    # ``bound`` is an upper bound on the speed of every body's surface (a part's |v| plus
+    # |omega| times _PART_REACH, a robot's |v|), valid while ``known``; without contacts or
+    # welds only the applied forces change it, by at most |F| dt / m per step. Two bodies
+    # whose surfaces are ``gap`` apart cannot meet within the step if
+    # gap > 2 * 2 (bound + kick) dt + _CONTACT_SLACK (twice the largest relative
+    # displacement, plus far more than Bullet's contact thresholds and margins).
+    diff_parts = part_pos[:, 0] - part_pos[:, 1]
+    part_gap = np.sqrt(np.add.reduce(diff_parts * diff_parts, axis=-1)) - 2 * _PART_REACH
+    kick = np.sqrt(np.add.reduce(forces * forces, axis=-1)).max(axis=1) * (dt / ROBOT_MASS)
+    reach = 4.0 * (worlds.bound + kick) * dt + _CONTACT_SLACK
+    apart = np.minimum(clearance, part_gap) > reach  # False for NaN: then read
+    count = len(worlds.ids)
+    need = ~(worlds.known & apart) if shortcuts else np.ones(count, bool)
+    worlds.bound += kick
+    return _Actuation(
+        forces=forces.tolist(),
+        torques=torques.tolist(),
+        robot_pos=robot_pos.tolist(),
+        push=(np.not_equal(force, 0) | np.not_equal(pull[:, _PAIR_OF_ROBOT], 0)).tolist(),
+        twist=np.asarray(torque.any(axis=2)).tolist(),
+        adhesive=adhesive,
+        candidate=candidate,
+        adhere=np.asarray(adhere.any(axis=1)).tolist(),
+        need=need.tolist(),
+        kick=kick.tolist(),
+        tether_on=on,
+    )
+
+
+def _step_world(
+    worlds: _Worlds, w: int, client: int, reading: _Reading, act: _Actuation, options: SimOptions
+) -> None:
+    """World ``w``: apply the forces and torques, make and break welds, step the physics, and
+    take the fastest relative speed at its new contacts into v_max."""
+    push, twist, forces, torques = act.push[w], act.twist[w], act.forces[w], act.torques[w]
+    for r in range(ROBOTS):
+        if push[r]:
+            pb.applyExternalForce(
+                ROBOT_IDS[r], -1, forces[r], act.robot_pos[w][r], pb.WORLD_FRAME,
+                physicsClientId=client,
+            )  # fmt: skip
+        if twist[r]:
+            pb.applyExternalTorque(
+                ROBOT_IDS[r], -1, torques[r], pb.WORLD_FRAME, physicsClientId=client
+            )
+    welds = worlds.welds[w]
+    if act.adhere[w]:
+        _adhesion(
+            client,
+            welds,
+            act.adhesive[w],
+            reading.pos[w],
+            reading.orn[w],
+            worlds.touching[w],
+            options,
+            np.zeros((ROBOTS, PARTS), dtype=bool) if act.candidate is None else act.candidate[w],
         )
-        lum = luminosity(lights, robot_pos, ROBOT_COLOURS, text=text_light)
-        if l0 is None:
-            l0 = lum.copy()
-        light = light_output(lum, l0, text=text_light)
-        sensors = np.empty((count, ROBOTS, 10))
-        sensors[..., 0:3] = prox
-        sensors[..., 3] = light
-        sensors[..., 4] = welded.sum(axis=2)
-        sensors[..., 5:8] = wheel / WHEEL_BUDGET
-        sensors[..., 8] = 1.0 - 2.0 * used / FUEL_BUDGET
-        sensors[..., 9] = tension[:, _PAIR_OF_ROBOT] / 50.0
-        light_sum += light if options.f_l_form == "text" else np.maximum(light + 2.0, 0.0)
-        prox_sum += prox[..., 0] if options.f_x_form == "text" else 1.0 - prox[..., 0]
+        worlds.welded[w] = False
+        for r, p in welds:
+            worlds.welded[w, r, p] = True
+    read = act.need[w] or bool(welds)
+    if read:
+        states = [pb.getBaseVelocity(b, physicsClientId=client) for b in _BODIES]
+        velocity = [state[0] for state in states]
+    pb.stepSimulation(physicsClientId=client)
+    contacts = pb.getContactPoints(physicsClientId=client)
+    if not contacts:
+        if worlds.touching[w]:
+            worlds.touching[w] = set()
+        if welds:
+            worlds.known[w] = False  # the welds' constraint forces changed the velocities
+        elif read:
+            worlds.bound[w] = _surface_speed(states) + act.kick[w]
+            worlds.known[w] = True
+        return
+    if not read:
+        raise _BoundViolated
+    worlds.known[w] = False
+    worlds.touching[w] = seen = set()
+    for contact in contacts:
+        a, b = contact[1], contact[2]
+        if a > b:
+            a, b = b, a
+        if (a, b) in seen:
+            continue
+        seen.add((a, b))
+        if a < PARTS <= b and worlds.welded[w, b - PARTS, a]:
+            continue
+        va, vb = velocity[a], velocity[b]
+        speed = math.sqrt((va[0] - vb[0]) ** 2 + (va[1] - vb[1]) ** 2 + (va[2] - vb[2]) ** 2)
+        if speed > worlds.v_max[w]:
+            worlds.v_max[w] = speed
 
-        motors = net.step(sensors, tanh_sensors=options.tanh_sensors)
-        force, used = thrust_law(np.ascontiguousarray(motors[..., 0]), used, dt)
-        torque, wheel = wheel_law(np.ascontiguousarray(motors[..., 1:4]), wheel, dt)
-        diff = robot_pos[:, _B] - robot_pos[:, _A]
-        length = np.sqrt(np.add.reduce(diff * diff, axis=-1))
-        if length_prev is None:
-            length_prev = length
-        pull, on = tether_tension(motors[:, _A, 5], motors[:, _B, 5], length, length_prev)
-        length_prev = length
-        tension = np.where(on, pull, tension) if options.tether_sensor_holds else pull
-        along = robot_rot[..., :, 0] * d0 + robot_rot[..., :, 1] * d1 + robot_rot[..., :, 2] * d2
-        forces = force[..., None] * along
-        tug = pull[..., None] * (diff / length[..., None])
-        forces[:, _A] += tug
-        forces[:, _B] -= tug
-        torques = rotate(robot_rot, torque)
-        adhesive = motors[..., 4] > 0
 
-        # Only the PyBullet calls that do something: a force or torque that is not zero, and the
-        # adhesion of worlds where a weld may be made or destroyed (the order of the calls within
-        # a world is unchanged, so the constraint ids and the solver's order are too).
-        push: list[list[bool]] = (
-            np.not_equal(force, 0) | np.not_equal(pull[:, _PAIR_OF_ROBOT], 0)
-        ).tolist()
-        twist: list[list[bool]] = np.asarray(torque.any(axis=2)).tolist()
-        forces_l, torques_l, robot_pos_l = forces.tolist(), torques.tolist(), robot_pos.tolist()
-        candidate: np.ndarray | None = None
-        if adhesive.any():
-            candidate = adhesive[..., None] & ~welded
-            if options.adhesion_test == "aabb":
-                # Pairs whose bounding boxes cannot overlap (see _AABB_REACH): no getAABB.
-                gap = np.abs(robot_pos[:, :, None, :] - part_pos[:, None, :, :]).max(axis=3)
-                if shortcuts:
-                    candidate &= ~(gap > _AABB_REACH)
-            adhere = candidate.any(axis=2) | (~adhesive & welded.any(axis=2))
-        else:
-            adhere = np.asarray(welded.any(axis=2))
-        adhere_l: list[bool] = np.asarray(adhere.any(axis=1)).tolist()
-        # Where no contact is possible in this step, the velocities before it are not needed.
-        # ``bound`` is an upper bound on the speed of every body's surface (a part's |v| plus
-        # |omega| times _PART_REACH, a robot's |v|), valid while ``known``; without contacts or
-        # welds only the applied forces change it, by at most |F| dt / m per step. Two bodies
-        # whose surfaces are ``gap`` apart cannot meet within the step if
-        # gap > 2 * 2 (bound + kick) dt + _CONTACT_SLACK (twice the largest relative
-        # displacement, plus far more than Bullet's contact thresholds and margins).
-        diff_parts = part_pos[:, 0] - part_pos[:, 1]
-        part_gap = np.sqrt(np.add.reduce(diff_parts * diff_parts, axis=-1)) - 2 * _PART_REACH
-        kick = np.sqrt(np.add.reduce(forces * forces, axis=-1)).max(axis=1) * (dt / ROBOT_MASS)
-        reach = 4.0 * (bound + kick) * dt + _CONTACT_SLACK
-        apart = np.minimum(clearance, part_gap) > reach  # False for NaN: then read
-        need_l: list[bool] = (~(known & apart) if shortcuts else np.ones(count, bool)).tolist()
-        bound += kick
-        kick_l: list[float] = kick.tolist()
-        for w, client in enumerate(ids):
-            push_w, twist_w = push[w], twist[w]
-            for r in range(ROBOTS):
-                if push_w[r]:
-                    apply_force(
-                        ROBOT_IDS[r],
-                        -1,
-                        forces_l[w][r],
-                        robot_pos_l[w][r],
-                        world_frame,
-                        physicsClientId=client,
-                    )
-                if twist_w[r]:
-                    apply_torque(
-                        ROBOT_IDS[r], -1, torques_l[w][r], world_frame, physicsClientId=client
-                    )
-            if adhere_l[w]:
-                _adhesion(
-                    client,
-                    welds[w],
-                    adhesive[w],
-                    pos[w],
-                    orn[w],
-                    touching[w],
-                    options,
-                    np.zeros((ROBOTS, PARTS), dtype=bool) if candidate is None else candidate[w],
-                )
-                welded[w] = False
-                for r, p in welds[w]:
-                    welded[w, r, p] = True
-            read = need_l[w] or bool(welds[w])
-            if read:
-                states = [get_velocity(b, physicsClientId=client) for b in _BODIES]
-                velocity = [state[0] for state in states]
-            step(physicsClientId=client)
-            contacts = get_contacts(physicsClientId=client)
-            if not contacts:
-                if touching[w]:
-                    touching[w] = set()
-                if welds[w]:
-                    known[w] = False  # the welds' constraint forces changed the velocities
-                elif read:
-                    bound[w] = _surface_speed(states) + kick_l[w]
-                    known[w] = True
-                continue
-            if not read:
-                raise _BoundViolated
-            known[w] = False
-            touching[w] = seen = set()
-            for contact in contacts:
-                a, b = contact[1], contact[2]
-                if a > b:
-                    a, b = b, a
-                if (a, b) in seen:
-                    continue
-                seen.add((a, b))
-                if a < PARTS <= b and welded[w, b - PARTS, a]:
-                    continue
-                va, vb = velocity[a], velocity[b]
-                speed = math.sqrt(
-                    (va[0] - vb[0]) ** 2 + (va[1] - vb[1]) ** 2 + (va[2] - vb[2]) ** 2
-                )
-                if speed > v_max[w]:
-                    v_max[w] = speed
-        ever |= welded.any(axis=2)
-        if trace is not None:
-            trace.setdefault("tether_on", []).append(on[0].copy())
-            trace.setdefault("welded", []).append(welded[0].copy())
-            trace.setdefault("fuel_used", []).append(used[0].copy())
-            trace.setdefault("v_max_t", []).append(v_max[0])
-            trace.setdefault("f_l_t", []).append(_robot_sum(light_sum / (t + 1))[0])
-            trace.setdefault("f_x_t", []).append(_robot_sum(prox_sum / (t + 1))[0])
+def _record_step(trace: dict[str, list[Any]], worlds: _Worlds, act: _Actuation, t: int) -> None:
+    trace.setdefault("tether_on", []).append(act.tether_on[0].copy())
+    trace.setdefault("welded", []).append(worlds.welded[0].copy())
+    trace.setdefault("fuel_used", []).append(worlds.used[0].copy())
+    trace.setdefault("v_max_t", []).append(worlds.v_max[0])
+    trace.setdefault("f_l_t", []).append(_robot_sum(worlds.light_sum / (t + 1))[0])
+    trace.setdefault("f_x_t", []).append(_robot_sum(worlds.prox_sum / (t + 1))[0])
 
-    v = np.array(v_max)
+
+def _components(worlds: _Worlds, options: SimOptions) -> dict[str, np.ndarray]:
+    """The fitness components of every world (see :mod:`._fitness`)."""
+    ep, steps = worlds.ep, options.steps
+    v = np.array(worlds.v_max)
     ungated = positioning(ep[:, 0], ep[:, -1], ep.min(axis=1), options.f_p_form)
-    fuel = fuel_left(used, options.f_f_form)
     return {
         "f_p": np.where(speed_gate(v), ungated, 0.0),
         "f_p_ungated": ungated,
-        "f_l": _robot_sum(light_sum / steps),
-        "f_x": _robot_sum(prox_sum / steps),
-        "f_a": ever.sum(axis=1).astype(np.float64),
-        "f_f": _robot_sum(fuel),
+        "f_l": _robot_sum(worlds.light_sum / steps),
+        "f_x": _robot_sum(worlds.prox_sum / steps),
+        "f_a": worlds.ever.sum(axis=1).astype(np.float64),
+        "f_f": _robot_sum(fuel_left(worlds.used, options.f_f_form)),
         "f_c": coherence(v),
         "v_max": v,
         "ep_final": ep[:, -1].copy(),
@@ -429,67 +549,3 @@ def _record(trace: dict[str, list[Any]], pos: np.ndarray, orn: np.ndarray, ep: f
     trace.setdefault("robot_position", []).append(pos[0, PARTS:].copy())
     trace.setdefault("robot_orientation", []).append(orn[0, PARTS:].copy())
     trace.setdefault("ep", []).append(ep)
-
-
-def _adhesion(
-    client: int,
-    welds: dict[tuple[int, int], int],
-    adhesive: np.ndarray,
-    pos: np.ndarray,
-    orn: np.ndarray,
-    touching: set[tuple[int, int]],
-    options: SimOptions,
-    candidate: np.ndarray | None = None,
-) -> None:
-    """Make the welds of robots whose adhesive is on and destroy those of robots whose is off.
-
-    ``candidate`` (6, 2), if given, marks the (robot, part) pairs that may be welded now; the
-    others are skipped without asking PyBullet (the caller has shown that they cannot pass the
-    test). The order of the PyBullet calls is the same either way.
-    """
-    boxes: dict[int, Any] = {}
-    for r in range(ROBOTS):
-        robot = ROBOT_IDS[r]
-        if not adhesive[r]:
-            for p in PART_IDS:
-                cid = welds.pop((r, p), None)
-                if cid is not None:
-                    pb.removeConstraint(cid, physicsClientId=client)
-                    pb.setCollisionFilterPair(p, robot, -1, -1, 1, physicsClientId=client)
-            continue
-        for p in PART_IDS:
-            if (r, p) in welds or (candidate is not None and not candidate[r, p]):
-                continue
-            if options.adhesion_test == "aabb":
-                for body in (p, robot):
-                    if body not in boxes:
-                        boxes[body] = pb.getAABB(body, physicsClientId=client)
-                overlapping = _overlap(boxes[p], boxes[robot])
-            else:
-                overlapping = (p, robot) in touching
-            if overlapping:
-                welds[(r, p)] = _weld(client, p, robot, pos, orn)
-
-
-def _weld(client: int, part: int, robot: int, pos: np.ndarray, orn: np.ndarray) -> int:
-    """A fixed constraint holding the robot at its current pose relative to the part."""
-    inv_pos, inv_orn = pb.invertTransform(pos[part].tolist(), orn[part].tolist())
-    rel_pos, rel_orn = pb.multiplyTransforms(
-        inv_pos, inv_orn, pos[robot].tolist(), orn[robot].tolist()
-    )
-    cid = pb.createConstraint(
-        part,
-        -1,
-        robot,
-        -1,
-        pb.JOINT_FIXED,
-        [0.0, 0.0, 0.0],
-        rel_pos,
-        [0.0, 0.0, 0.0],
-        rel_orn,
-        [0.0, 0.0, 0.0, 1.0],
-        physicsClientId=client,
-    )
-    pb.changeConstraint(cid, maxForce=WELD_FORCE, physicsClientId=client)
-    pb.setCollisionFilterPair(part, robot, -1, -1, 0, physicsClientId=client)
-    return int(cid)
