@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import signal
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated
 
@@ -60,12 +61,23 @@ HoldOption = Annotated[
 ]
 
 
-def _executor(inline: bool, ray_address: str | None, workers: int | None) -> Executor:
-    if inline:
-        if ray_address:
+@dataclass(frozen=True)
+class _Where:
+    """Where the work runs: in this process (``--inline``) or on Ray (local, or at
+    ``--ray-address``), checked once."""
+
+    inline: bool
+    ray_address: str | None
+    workers: int | None
+
+    @classmethod
+    def of(cls, inline: bool, ray_address: str | None, workers: int | None) -> _Where:
+        if inline and ray_address:
             raise fail("--inline and --ray-address exclude each other")
-        return InlineExecutor()
-    return ray_executor(ray_address, workers)
+        return cls(inline, ray_address, workers)
+
+    def executor(self) -> Executor:
+        return InlineExecutor() if self.inline else ray_executor(self.ray_address, self.workers)
 
 
 def _claimable(store: SqlStore, experiment_id: int | None, statuses: tuple[str, ...]) -> int:
@@ -97,16 +109,12 @@ def _maybe_executor(
     store: SqlStore,
     experiment: ExperimentRecord | None,
     statuses: tuple[str, ...],
-    inline: bool,
-    ray_address: str | None,
-    workers: int | None,
+    where: _Where,
 ) -> Executor | None:
     """An executor if there are runs to claim (Ray is not started for nothing)."""
-    if inline and ray_address:
-        raise fail("--inline and --ray-address exclude each other")
     if _claimable(store, experiment.id if experiment else None, statuses) == 0:
         return None
-    return _executor(inline, ray_address, workers)
+    return where.executor()
 
 
 def _drive(
@@ -224,13 +232,12 @@ def run(
     spec = load_job(job, set_ or [])
     if name:
         spec = spec.renamed(name)
-    if inline and ray_address:
-        raise fail("--inline and --ray-address exclude each other")
+    where = _Where.of(inline, ray_address, workers)
     statuses = ("queued", "interrupted")
     executor: Executor | None = None
     path = sqlite_path(resolve_url(db))
     if path is not None and not Path(path).exists():
-        executor = _executor(inline, ray_address, workers)  # a new database: work to do
+        executor = where.executor()  # a new database: work to do
     try:
         store = open_db(db)
     except BaseException:
@@ -240,7 +247,7 @@ def run(
     try:
         existing = check_submittable(store, spec)
         if executor is None and (existing is None or _claimable(store, existing.id, statuses) > 0):
-            executor = _executor(inline, ray_address, workers)
+            executor = where.executor()
         experiment, created = submit(store, spec)
         counts = store.run_counts(experiment.id)
         verb = "created" if created else "continuing"
@@ -309,28 +316,24 @@ def submit_cmd(
         store.close()
 
 
-@cli_errors
-def work(
-    db: DbOption = None,
-    ray_address: RayAddressOption = None,
-    experiment: Annotated[
-        str | None,
-        typer.Option("--experiment", help="Only this experiment (name or id).", show_default=False),
-    ] = None,
-    workers: WorkersOption = None,
-    inline: InlineOption = False,
-    quiet: QuietOption = False,
-    lease_seconds: LeaseOption = 60.0,
-    max_held: HoldOption = None,
+def _work_queue(
+    db: str | None,
+    experiment: str | None,
+    statuses: tuple[str, ...],
+    where: _Where,
+    *,
+    quiet: bool,
+    lease_seconds: float,
+    max_held: int | None,
+    nothing: str | None = None,
 ) -> None:
-    """Claim queued runs (and runs whose driver died) and work on them until none is left."""
-    if inline and ray_address:
-        raise fail("--inline and --ray-address exclude each other")
+    """What ``work`` and ``resume`` do: claim the runs with one of ``statuses`` (and those of
+    dead drivers) and work them; ``nothing`` is said instead of the report when there was
+    nothing to do."""
     store = open_db(db, initialize=False)  # a mistyped --db must not create a database
     try:
         exp = store.experiment(experiment) if experiment else None
-        statuses = ("queued",)
-        executor = _maybe_executor(store, exp, statuses, inline, ray_address, workers)
+        executor = _maybe_executor(store, exp, statuses, where)
         summary = _drive(
             store,
             executor,
@@ -341,6 +344,11 @@ def work(
             lease_seconds=lease_seconds,
             max_held=max_held,
         )
+        if nothing is not None and not (summary.finished or summary.failed or summary.lost):
+            live = store.runs(exp.id if exp else None, ["running"])
+            note = f" ({len(live)} runs are held by live drivers)" if live else ""
+            out.print(f"{nothing}{note}", markup=False)
+            return
         _report(summary, store, db, exp)
         if summary.failed or summary.given_up:
             raise typer.Exit(1)
@@ -348,13 +356,40 @@ def work(
         store.close()
 
 
+ExperimentOption = Annotated[
+    str | None,
+    typer.Option("--experiment", help="Only this experiment (name or id).", show_default=False),
+]
+
+
+@cli_errors
+def work(
+    db: DbOption = None,
+    ray_address: RayAddressOption = None,
+    experiment: ExperimentOption = None,
+    workers: WorkersOption = None,
+    inline: InlineOption = False,
+    quiet: QuietOption = False,
+    lease_seconds: LeaseOption = 60.0,
+    max_held: HoldOption = None,
+) -> None:
+    """Claim queued runs (and runs whose driver died) and work on them until none is left."""
+    where = _Where.of(inline, ray_address, workers)
+    _work_queue(
+        db,
+        experiment,
+        ("queued",),
+        where,
+        quiet=quiet,
+        lease_seconds=lease_seconds,
+        max_held=max_held,
+    )
+
+
 @cli_errors
 def resume(
     db: DbOption = None,
-    experiment: Annotated[
-        str | None,
-        typer.Option("--experiment", help="Only this experiment (name or id).", show_default=False),
-    ] = None,
+    experiment: ExperimentOption = None,
     ray_address: RayAddressOption = None,
     workers: WorkersOption = None,
     inline: InlineOption = False,
@@ -367,30 +402,14 @@ def resume(
     Interrupted means stopped (Ctrl-C, SIGTERM) or held by a driver that died: on this host a
     dead driver is recognised at once, elsewhere once its lease expires.
     """
-    if inline and ray_address:
-        raise fail("--inline and --ray-address exclude each other")
-    store = open_db(db, initialize=False)  # a mistyped --db must not create a database
-    try:
-        exp = store.experiment(experiment) if experiment else None
-        statuses = ("interrupted",)
-        executor = _maybe_executor(store, exp, statuses, inline, ray_address, workers)
-        summary = _drive(
-            store,
-            executor,
-            db=db,
-            experiment_id=exp.id if exp else None,
-            statuses=statuses,
-            quiet=quiet,
-            lease_seconds=lease_seconds,
-            max_held=max_held,
-        )
-        if not summary.finished and not summary.failed and not summary.lost:
-            live = [r for r in store.runs(exp.id if exp else None, ["running"])]
-            note = f" ({len(live)} runs are held by live drivers)" if live else ""
-            out.print(f"nothing to resume{note}", markup=False)
-            return
-        _report(summary, store, db, exp)
-        if summary.failed or summary.given_up:
-            raise typer.Exit(1)
-    finally:
-        store.close()
+    where = _Where.of(inline, ray_address, workers)
+    _work_queue(
+        db,
+        experiment,
+        ("interrupted",),
+        where,
+        quiet=quiet,
+        lease_seconds=lease_seconds,
+        max_held=max_held,
+        nothing="nothing to resume",
+    )

@@ -40,6 +40,7 @@ from evoplat.execution import (
     make_plan,
 )
 from evoplat.families import decode_stored, load_family
+from evoplat.jobs import EXECUTION_PARAMS
 from evoplat.records import Checkpoint, FailureRecord, GenerationRecord, RunRecord
 from evoplat.store import Store
 
@@ -120,12 +121,9 @@ class _PlanState:
     task_seconds: float
 
 
-DEFAULT_EXECUTION: dict[str, Any] = {
-    "unit": "auto",
-    "task_seconds": 1.0,
-    "max_attempts": 3,
-    "cache": True,
-}
+DEFAULT_EXECUTION: dict[str, Any] = {spec.name: spec.default for spec in EXECUTION_PARAMS}
+"""The ``[execution]`` settings of an experiment whose stored job has none (the job file
+reference's defaults, from one place)."""
 _RECLAIM_SECONDS = 5.0
 _SYSTEM_ATTEMPTS = 10
 """Attempts of a work unit whose workers keep dying before its run fails."""
