@@ -16,7 +16,8 @@ from typing import Any, ClassVar
 import numpy as np
 
 from evoplat.algorithms._contract import MAX_POPULATION, Individual, Outcome
-from evoplat.algorithms._stochastic_pareto import StochasticPareto, _find_metric, _rounded
+from evoplat.algorithms._objectives import find_metric, rounded
+from evoplat.algorithms._stochastic_pareto import StochasticPareto
 from evoplat.errors import ParamError
 from evoplat.families import Family, Metrics, ParamSpec, resolve_params
 
@@ -51,7 +52,7 @@ class AgePareto(StochasticPareto):
     def resolve(cls, raw: Mapping[str, Any], family: Family[Any]) -> dict[str, Any]:
         params = resolve_params(cls.params, raw)
         objective = params["objective"] or family.objectives[0]
-        spec = _find_metric(family, objective)
+        spec = find_metric(family, objective)
         if spec is None or spec.goal is None:
             usable = ", ".join(m.name for m in family.metrics if m.goal is not None)
             raise ParamError(
@@ -115,7 +116,7 @@ class AgePareto(StochasticPareto):
         (spec,), (fmt,) = self._objectives, self._formats
         sign = -1.0 if spec.goal == "max" else 1.0
         f0 = np.array(
-            [sign * _rounded((m.metrics or {})[spec.name], fmt) for m in population],
+            [sign * rounded((m.metrics or {})[spec.name], fmt) for m in population],
             dtype=np.float64,
         )
         f1 = np.array([self._ages[m.genome_id] for m in population], dtype=np.float64)

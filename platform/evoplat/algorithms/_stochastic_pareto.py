@@ -23,9 +23,10 @@ from typing import Any, ClassVar
 import numpy as np
 
 from evoplat.algorithms._contract import MAX_POPULATION, Algorithm, Individual, Outcome
+from evoplat.algorithms._objectives import find_metric, rounded
 from evoplat.algorithms._streams import LegacyStream, Stream, make_stream, restore_stream
 from evoplat.errors import ParamError
-from evoplat.families import Family, Metrics, MetricSpec, ParamSpec, resolve_params
+from evoplat.families import Family, Metrics, ParamSpec, resolve_params
 
 
 class StochasticPareto(Algorithm):
@@ -76,7 +77,7 @@ class StochasticPareto(Algorithm):
         if len(objectives) != 2:
             raise ParamError("objectives", "exactly two metric names", objectives)
         for name in objectives:
-            spec = _find_metric(family, name)
+            spec = find_metric(family, name)
             if spec is None or spec.goal is None:
                 usable = ", ".join(m.name for m in family.metrics if m.goal is not None)
                 raise ParamError(
@@ -241,8 +242,8 @@ class StochasticPareto(Algorithm):
                 metrics = m.metrics or {}
                 (a, b), (fa, fb) = self._objectives, self._formats
                 pair = (
-                    (-1.0 if a.goal == "max" else 1.0) * _rounded(metrics[a.name], fa),
-                    (-1.0 if b.goal == "max" else 1.0) * _rounded(metrics[b.name], fb),
+                    (-1.0 if a.goal == "max" else 1.0) * rounded(metrics[a.name], fa),
+                    (-1.0 if b.goal == "max" else 1.0) * rounded(metrics[b.name], fb),
                 )
                 cache[m.genome_id] = pair
             values.append(pair)
@@ -279,12 +280,6 @@ class StochasticPareto(Algorithm):
         return mask
 
 
-def _rounded(value: float, fmt: str | None) -> float:
-    if fmt is None or value != value or value in (float("inf"), float("-inf")):
-        return value
-    return float(fmt % value)
-
-
 def _evaluated(individual: Individual, metrics: Metrics) -> Individual:
     return Individual(
         individual.genome_id,
@@ -296,7 +291,3 @@ def _evaluated(individual: Individual, metrics: Metrics) -> Individual:
         individual.genome,
         dict(metrics),
     )
-
-
-def _find_metric(family: Family[Any], name: str) -> MetricSpec | None:
-    return next((m for m in family.metrics if m.name == name), None)
