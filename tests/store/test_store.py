@@ -6,8 +6,9 @@ import threading
 import time
 
 import pytest
+import sqlalchemy as sa
 
-from evoplat.errors import InputError, LeaseLostError, NotFoundError
+from evoplat.errors import InputError, LeaseLostError, NotFoundError, StoreError
 from evoplat.records import (
     FailureRecord,
     GenerationRecord,
@@ -295,3 +296,18 @@ def test_population_and_fronts_views_match_the_reader(store: SqlStore, db_url: s
         (run.id, 1, 0, 1, 3),
         (run.id, 1, 1, 3, 1),
     ]
+
+
+def test_no_sqlalchemy_error_leaves_the_store(store: SqlStore, db_url: str) -> None:
+    """A database that refuses a statement (here: a table dropped behind evoplat's back) gives
+    the project's StoreError in one line, not SQLAlchemy's."""
+    store.create_experiment(new_experiment(runs=1))
+    (run,) = store.claim_runs("me", limit=1, lease_seconds=30)
+    engine = sa.create_engine(db_url)
+    with engine.begin() as conn:
+        conn.execute(sa.text("DROP TABLE checkpoints"))
+    engine.dispose()
+    with pytest.raises(StoreError) as caught:
+        store.checkpoint(run.id)
+    assert not isinstance(caught.value, sa.exc.SQLAlchemyError)
+    assert str(caught.value).startswith("database ") and "\n" not in str(caught.value)

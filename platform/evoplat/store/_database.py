@@ -19,7 +19,7 @@ from contextlib import contextmanager, suppress
 from typing import Any, TypeVar
 
 from sqlalchemy import Connection, Engine, create_engine, event, text
-from sqlalchemy.exc import OperationalError
+from sqlalchemy.exc import OperationalError, SQLAlchemyError
 from sqlalchemy.pool import QueuePool
 
 from evoplat._process import process_tag, this_process
@@ -236,6 +236,8 @@ class Database:
                 yield conn
         except (OperationalError, self.dbapi.OperationalError) as exc:
             raise self.unavailable(exc) from exc
+        except SQLAlchemyError as exc:
+            raise self.refused(exc) from exc
 
     @contextmanager
     def read(self) -> Iterator[Connection]:
@@ -247,6 +249,12 @@ class Database:
                     yield conn
         except (OperationalError, self.dbapi.OperationalError) as exc:
             raise self.unavailable(exc) from exc
+        except SQLAlchemyError as exc:
+            raise self.refused(exc) from exc
+
+    def refused(self, exc: Exception) -> StoreError:
+        """Any other database error, in one line: no SQLAlchemy error leaves the store."""
+        return StoreError(f"database {self.url}: {first_line(getattr(exc, 'orig', None) or exc)}")
 
     def unavailable(self, exc: Exception) -> DatabaseUnavailableError:
         # A SQLAlchemy error wraps the driver's (orig); one raised in a connect event is raw.

@@ -14,7 +14,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Concatenate, ParamSpec, TypeVar
 
-from sqlalchemy.exc import IntegrityError, OperationalError
+from sqlalchemy.exc import IntegrityError, OperationalError, SQLAlchemyError
 
 from evoplat.errors import (
     ExperimentExistsError,
@@ -185,6 +185,8 @@ class SqlStore(Store):
                     return
         except (OperationalError, self._db.dbapi.OperationalError) as exc:
             raise self._db.cannot_write(exc) from exc
+        except SQLAlchemyError as exc:
+            raise self._db.refused(exc) from exc
         raise SchemaMismatchError(mismatch_message(state, self.url))
 
     @_retried
@@ -202,6 +204,8 @@ class SqlStore(Store):
                 return before.current, schema_state(conn).head
         except (OperationalError, self._db.dbapi.OperationalError) as exc:
             raise self._db.cannot_write(exc) from exc
+        except SQLAlchemyError as exc:
+            raise self._db.refused(exc) from exc
 
     @_retried
     def schema(self) -> tuple[str | None, str, bool]:
@@ -211,6 +215,8 @@ class SqlStore(Store):
                 state = schema_state(conn)
         except (OperationalError, self._db.dbapi.OperationalError) as exc:
             raise self._db.unavailable(exc) from exc
+        except SQLAlchemyError as exc:
+            raise self._db.refused(exc) from exc
         return state.current, state.head, state.empty
 
     # -- reading -----------------------------------------------------------------------------
@@ -266,8 +272,8 @@ class SqlStore(Store):
     @_retried
     def create_experiment(self, experiment: NewExperiment) -> ExperimentRecord:
         now = time.time()
-        try:
-            with self._db.write() as conn:
+        with self._db.write() as conn:
+            try:
                 exp_id = conn.execute(
                     tables.experiments.insert().returning(tables.experiments.c.id),
                     {
@@ -279,32 +285,30 @@ class SqlStore(Store):
                         "created_at": now,
                     },
                 ).scalar_one()
-                if experiment.runs:
-                    conn.execute(
-                        tables.runs.insert(),
-                        [
-                            {
-                                "experiment_id": exp_id,
-                                "point_index": r.point_index,
-                                "replicate": r.replicate,
-                                "seed": r.seed,
-                                "params": dumps(r.params),
-                                "point": dumps(r.point),
-                                "status": "queued",
-                                "generation": None,
-                                "generations": r.params["experiment"]["generations"],
-                                "created_at": now,
-                            }
-                            for r in experiment.runs
-                        ],
-                    )
-        except IntegrityError as exc:
-            if "name" in str(exc.orig).lower() or "unique" in str(exc.orig).lower():
+            except IntegrityError as exc:  # the only unique key: the name
                 raise ExperimentExistsError(
                     f'an experiment named "{experiment.name}" already exists in {self.url} '
                     "(choose another name with --name, or another --db)"
-                ) from None
-            raise
+                ) from exc
+            if experiment.runs:
+                conn.execute(
+                    tables.runs.insert(),
+                    [
+                        {
+                            "experiment_id": exp_id,
+                            "point_index": r.point_index,
+                            "replicate": r.replicate,
+                            "seed": r.seed,
+                            "params": dumps(r.params),
+                            "point": dumps(r.point),
+                            "status": "queued",
+                            "generation": None,
+                            "generations": r.params["experiment"]["generations"],
+                            "created_at": now,
+                        }
+                        for r in experiment.runs
+                    ],
+                )
         return self.experiment(exp_id)
 
     def claim_runs(
