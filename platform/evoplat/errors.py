@@ -16,7 +16,7 @@ The hierarchy::
     │   └── LeaseLostError         another driver holds the run now
     └── ExecutionError             running the work (CLI exit status 1)
         ├── ClusterUnavailableError    Ray cannot be started or reached
-        └── EvaluationError        an evaluation failed after every retry
+        └── EvaluationError        a family could not make or evaluate a genome
 
 The CLI prints ``error: <message>`` on one line for each of these, so every message is written
 to be read alone: what was wrong, what was expected, what to do.
@@ -164,4 +164,6 @@ class ClusterUnavailableError(ExecutionError):
 
 
 class EvaluationError(ExecutionError):
-    """An evaluation task kept failing after every retry."""
+    """A family could not make or evaluate a genome: it broke its contract (a metric missing,
+    the wrong number of values) or met a genome it cannot vary. Raised in a work unit, it is
+    retried like any failure and then fails the run with its message."""

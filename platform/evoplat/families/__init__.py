@@ -5,7 +5,7 @@ This is the only part of evoplat that ``evoplat_workers`` may import.
 
 from __future__ import annotations
 
-from evoplat.errors import EvoplatError, GenomeFormatError, ParamError
+from evoplat.errors import EvaluationError, EvoplatError, GenomeFormatError, ParamError
 from evoplat.families._contract import (
     Family,
     Metrics,
@@ -21,6 +21,7 @@ from evoplat.families._stored import decode_stored
 
 __all__ = [
     "ENTRY_POINT_GROUP",
+    "EvaluationError",
     "EvoplatError",
     "Family",
     "GenomeFormatError",

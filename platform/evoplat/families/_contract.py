@@ -26,7 +26,7 @@ from typing import Any, ClassVar, Generic, Literal, Protocol, TypeVar
 
 import numpy as np
 
-from evoplat.errors import EvoplatError, ParamError
+from evoplat.errors import EvaluationError, ParamError
 from evoplat.families._params import ParamSpec, resolve_params
 
 G = TypeVar("G")
@@ -263,10 +263,10 @@ def evaluate(family: Family[Any], genomes: Sequence[Any], params: Params) -> lis
     out: list[Metrics] = [{} for _ in range(n)]
     for spec in family.metrics:
         if spec.name not in columns:
-            raise EvoplatError(f"family {family.name} did not return metric {spec.name!r}")
+            raise EvaluationError(f"family {family.name} did not return metric {spec.name!r}")
         values = np.asarray(columns[spec.name], dtype=np.float64)
         if values.shape != (n,):
-            raise EvoplatError(
+            raise EvaluationError(
                 f"family {family.name} returned {values.shape} values of {spec.name!r} "
                 f"for {n} genomes"
             )

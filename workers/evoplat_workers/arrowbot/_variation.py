@@ -6,7 +6,7 @@ so that replaying an original run only swaps the random stream.
 
 from __future__ import annotations
 
-from evoplat.families import EvoplatError, Params, RandomStream
+from evoplat.families import EvaluationError, Params, RandomStream
 from evoplat_workers.arrowbot._genome import ArrowbotGenome
 
 
@@ -77,7 +77,7 @@ def mutate_controller(
         or ((has_nonzero if flip else zeros) and params["p_modify"] > 0)
     )
     if not possible:
-        raise EvoplatError(
+        raise EvaluationError(
             "arrowbot: no controller mutation is possible with these probabilities "
             f"(insert {params['p_insert']}, delete {params['p_delete']}, modify "
             f"{params['p_modify']}) on a controller with {len(w) - len(zeros)} connections"
