@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from evoplat.execution import InlineExecutor, Ticket, probe_cost
+from evoplat.execution import InlineExecutor, Probe, Ticket, probe_cost
 from evoplat.execution._work import Stopped
 from evoplat.families import load_family
 
@@ -54,13 +54,13 @@ def test_a_probe_whose_stop_flag_is_set_is_abandoned(
     executor = InlineExecutor()
     flag = {"stop": False}
     ticket = Ticket(
-        "probe", ("slow", params, 10**4), stop=lambda: flag["stop"] or len(batches(mark)) >= 5
+        Probe("slow", params, 10**4), stop=lambda: flag["stop"] or len(batches(mark)) >= 5
     )
     executor.submit(ticket)
     assert executor.wait([ticket], timeout=0) == []  # abandoned half-way: never done
     executor.cancel([ticket])
     flag["stop"] = True
-    later = Ticket("probe", ("slow", params, 10), stop=lambda: flag["stop"])
+    later = Ticket(Probe("slow", params, 10), stop=lambda: flag["stop"])
     executor.submit(later)
     assert executor.wait([later], timeout=0) == []  # never started
     assert len(batches(mark)) == 5

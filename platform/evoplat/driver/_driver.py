@@ -27,11 +27,14 @@ from evoplat.driver._heartbeat import Heartbeat
 from evoplat.driver._owner import Owner, holder_is_dead
 from evoplat.errors import EvoplatError, LeaseLostError
 from evoplat.execution import (
+    Chunk,
     EvaluationResult,
     Executor,
     GenomeFailure,
     Plan,
+    Probe,
     RunProgram,
+    Segment,
     SegmentResult,
     Snapshot,
     TaskFailed,
@@ -371,7 +374,7 @@ class Driver:
         if requested == "segment":
             seconds = 0.0
         else:
-            ticket = Ticket("probe", (setup.family, fparams, population), stop=self._stop.is_set)
+            ticket = Ticket(Probe(setup.family, fparams, population), stop=self._stop.is_set)
             self.executor.submit(ticket)
             while not self.executor.wait([ticket], timeout=1.0):
                 if self._stop.is_set():
@@ -406,14 +409,12 @@ class Driver:
         for a in group:
             a.busy = True
         ticket = Ticket(
-            "advance",
-            (
-                [a.snapshot for a in group],
+            Segment(
+                tuple(a.snapshot for a in group),
                 generations,
                 bool(group[0].execution["cache"]),
                 int(group[0].execution["max_attempts"]),
             ),
-            context=[a.run.id for a in group],
             attempt=attempt,
             faults=faults,
             stop=self._stop.is_set,
@@ -437,15 +438,17 @@ class Driver:
         for index, start in enumerate(range(0, len(data), chunk)):
             active.chunks[index] = None
             ticket = Ticket(
-                "evaluate",
-                (
+                Chunk(
                     state.family,
                     state.params,
-                    data[start : start + chunk],
+                    tuple(data[start : start + chunk]),
                     bool(active.execution["cache"]),
                     int(active.execution["max_attempts"]),
+                    run_id=active.run.id,
+                    generation=program.generation,
+                    index=index,
+                    start=start,
                 ),
-                context=(active.run.id, program.generation, index, start),
                 stop=self._stop.is_set,
             )
             self._tickets.append(self.executor.submit(ticket))
@@ -461,20 +464,19 @@ class Driver:
             self._failed(ticket, exc, summary)
             return
         summary.tasks += 1
-        if ticket.kind == "advance" and value:
+        unit = ticket.unit
+        if isinstance(unit, Segment) and value:
             summary.task_seconds += value[0].seconds
             summary.evaluations += value[0].evaluated
             summary.cache_hits += value[0].genomes - value[0].evaluated
-            self._segment_done(ticket, value, summary)
-        elif ticket.kind == "evaluate":
+            self._segment_done(value, summary)
+        elif isinstance(unit, Chunk):
             summary.task_seconds += value.seconds
             summary.evaluations += value.evaluated
             summary.cache_hits += len(value.metrics) - value.evaluated
-            self._chunk_done(ticket, value, summary)
+            self._chunk_done(unit, value, summary)
 
-    def _segment_done(
-        self, ticket: Ticket, results: list[SegmentResult], summary: WorkSummary
-    ) -> None:
+    def _segment_done(self, results: list[SegmentResult], summary: WorkSummary) -> None:
         mine = [r for r in results if r.run_id in self._active]
         if not mine:
             return
@@ -506,14 +508,17 @@ class Driver:
                 if r.snapshot.finished:
                     self._finish(r.run_id, summary)
 
-    def _chunk_done(self, ticket: Ticket, result: EvaluationResult, summary: WorkSummary) -> None:
-        run_id, generation, index, start = ticket.context
-        active = self._active.get(run_id)
-        if active is None or active.program is None or active.program.generation != generation:
+    def _chunk_done(self, chunk: Chunk, result: EvaluationResult, summary: WorkSummary) -> None:
+        active = self._active.get(chunk.run_id)
+        if (
+            active is None
+            or active.program is None
+            or active.program.generation != chunk.generation
+        ):
             return
-        active.chunks[index] = result.metrics
+        active.chunks[chunk.index] = result.metrics
         active.failures.extend(
-            f if f.position is None else replace(f, position=f.position + start)
+            f if f.position is None else replace(f, position=f.position + chunk.start)
             for f in result.failures
         )
         if any(v is None for v in active.chunks.values()):
@@ -568,17 +573,23 @@ class Driver:
                 log.warning("could not release run %s: %s", run_id, exc)
 
     def _failed(self, ticket: Ticket, exc: TaskFailed, summary: WorkSummary) -> None:
-        if ticket.kind == "advance":
-            run_ids = [r for r in ticket.context if r in self._active]
+        unit = ticket.unit
+        if isinstance(unit, Segment):
+            run_ids = [r for r in unit.run_ids if r in self._active]
             generation = {r: self._active[r].snapshot.next_generation for r in run_ids}
             failures = [
                 FailureRecord(r, generation[r], None, ticket.attempt, exc.worker, exc.error)
                 for r in run_ids
             ]
-        else:
-            run_id, gen, _index, _start = ticket.context
-            run_ids = [run_id] if run_id in self._active else []
-            failures = [FailureRecord(run_id, gen, None, ticket.attempt, exc.worker, exc.error)]
+        elif isinstance(unit, Chunk):
+            run_ids = [unit.run_id] if unit.run_id in self._active else []
+            failures = [
+                FailureRecord(
+                    unit.run_id, unit.generation, None, ticket.attempt, exc.worker, exc.error
+                )
+            ]
+        else:  # a probe's failure is handled where it is waited for
+            return
         if not run_ids:
             return
         max_attempts = int(self._active[run_ids[0]].execution["max_attempts"])
@@ -591,16 +602,15 @@ class Driver:
         if (exc.system and ticket.attempt < _SYSTEM_ATTEMPTS) or (
             not exc.system and faults < max_attempts
         ):
-            retry = Ticket(ticket.kind, ticket.args, ticket.context, ticket.attempt + 1, faults)
-            retry.stop = ticket.stop
+            retry = Ticket(unit, ticket.attempt + 1, faults, stop=ticket.stop)
             self._tickets.append(self.executor.submit(retry))
             return
-        if ticket.kind == "advance" and len(run_ids) > 1:
+        if isinstance(unit, Segment) and len(run_ids) > 1:
             # Find the run at fault: retry each run alone, with one attempt left.
             for r in run_ids:
                 active = self._active[r]
                 self._submit_segment(
-                    [active], ticket.args[1], attempt=ticket.attempt + 1, faults=max_attempts - 1
+                    [active], unit.generations, attempt=ticket.attempt + 1, faults=max_attempts - 1
                 )
             return
         for r in run_ids:

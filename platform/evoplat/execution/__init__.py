@@ -6,11 +6,12 @@ on Ray (this package is the only one that imports ray, and only when a Ray execu
 
 from __future__ import annotations
 
-from evoplat.execution._contract import Executor, TaskFailed, TaskKind, Ticket
+from evoplat.execution._contract import Executor, TaskFailed, Ticket
 from evoplat.execution._guard import GenomeFailure, worst_metrics
 from evoplat.execution._inline import InlineExecutor
 from evoplat.execution._plan import Plan, generations_for, make_plan
 from evoplat.execution._program import RunProgram, Snapshot
+from evoplat.execution._units import Chunk, Probe, Segment, WorkUnit, run_unit
 from evoplat.execution._work import (
     EvaluationResult,
     SegmentResult,
@@ -21,23 +22,27 @@ from evoplat.execution._work import (
 )
 
 __all__ = [
+    "Chunk",
     "EvaluationResult",
     "Executor",
     "GenomeFailure",
     "InlineExecutor",
     "Plan",
+    "Probe",
     "RunProgram",
+    "Segment",
     "SegmentResult",
     "Snapshot",
     "TaskFailed",
-    "TaskKind",
     "Ticket",
+    "WorkUnit",
     "advance_runs",
     "evaluate_genomes",
     "generations_for",
     "make_plan",
     "probe_cost",
     "ray_executor",
+    "run_unit",
     "worker_name",
     "worst_metrics",
 ]

@@ -11,20 +11,18 @@ import itertools
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any
 
-TaskKind = Literal["evaluate", "advance", "probe"]
+from evoplat.execution._units import WorkUnit
 
 _ids = itertools.count()
 
 
 @dataclass(eq=False)
 class Ticket:
-    """A submitted work unit. ``context`` is the submitter's (the executor never reads it)."""
+    """A submitted work unit (see :mod:`._units`) and its attempt."""
 
-    kind: TaskKind
-    args: tuple[Any, ...]
-    context: Any = None
+    unit: WorkUnit
     attempt: int = 1
     faults: int = 0
     """Earlier attempts that failed because the work raised (not because a worker died)."""

@@ -2,17 +2,12 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 from evoplat.execution import _work
 from evoplat.execution._contract import Executor, TaskFailed, Ticket
-
-FUNCTIONS: dict[str, Callable[..., Any]] = {
-    "evaluate": _work.evaluate_genomes,
-    "advance": _work.advance_runs,
-    "probe": _work.probe_cost,
-}
+from evoplat.execution._units import run_unit
 
 
 class InlineExecutor(Executor):
@@ -30,11 +25,7 @@ class InlineExecutor(Executor):
         if stop is not None and stop():
             return ticket  # never done: the submitter is stopping and cancels it
         try:
-            if stop is None:
-                value = FUNCTIONS[ticket.kind](*ticket.args)
-            else:
-                value = FUNCTIONS[ticket.kind](*ticket.args, stop=stop)
-            self._done[ticket.id] = (True, value)
+            self._done[ticket.id] = (True, run_unit(ticket.unit, stop))
         except _work.Stopped:
             pass  # abandoned half-way; like a cancelled task, it is never done
         except Exception as exc:  # a work unit's failure is reported, not raised here

@@ -19,8 +19,8 @@ from collections.abc import Sequence
 from typing import Any
 
 from evoplat.errors import ClusterUnavailableError
-from evoplat.execution import _work
 from evoplat.execution._contract import Executor, TaskFailed, Ticket
+from evoplat.execution._units import Probe, WorkUnit, run_unit
 
 # Set before ray is imported: no usage reports leave this machine, and Ray stays quiet.
 os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
@@ -41,23 +41,14 @@ log = logging.getLogger(__name__)
 # Ray does not retry evaluation work itself: a task whose worker died comes back as a system
 # failure, which the driver records (which worker, what Ray said) and retries.
 @ray.remote(num_cpus=1, max_retries=0)
-def _evaluate(
-    family_ref: str, params: dict[str, Any], data: list[bytes], cache: bool, attempts: int
-) -> Any:
-    return _work.evaluate_genomes(family_ref, params, data, cache, attempts)
-
-
-@ray.remote(num_cpus=1, max_retries=0)
-def _advance(snapshots: list[Any], generations: int, cache: bool, attempts: int) -> Any:
-    return _work.advance_runs(snapshots, generations, cache, attempts)
+def _run(unit: WorkUnit) -> Any:
+    return run_unit(unit)
 
 
 @ray.remote(num_cpus=1, max_retries=3)
-def _probe(family_ref: str, params: dict[str, Any], batch: int) -> float:
-    return _work.probe_cost(family_ref, params, batch)
-
-
-_REMOTE: dict[str, Any] = {"evaluate": _evaluate, "advance": _advance, "probe": _probe}
+def _probe(unit: Probe) -> float:
+    value: float = run_unit(unit)
+    return value  # a measurement has no effect: Ray may run it again where a worker died
 
 
 class RayExecutor(Executor):
@@ -115,7 +106,10 @@ class RayExecutor(Executor):
         return f"{where} with {self.workers} worker{'' if self.workers == 1 else 's'}"
 
     def submit(self, ticket: Ticket) -> Ticket:
-        self._refs[ticket.id] = _REMOTE[ticket.kind].remote(*ticket.args)
+        unit = ticket.unit
+        self._refs[ticket.id] = (
+            _probe.remote(unit) if isinstance(unit, Probe) else _run.remote(unit)
+        )
         return ticket
 
     def wait(self, tickets: Sequence[Ticket], timeout: float | None) -> list[Ticket]:
