@@ -42,9 +42,9 @@ from evoplat.execution import (
     generations_for,
     make_plan,
 )
-from evoplat.families import decode_stored, load_family
-from evoplat.jobs import EXECUTION_PARAMS
-from evoplat.records import Checkpoint, FailureRecord, GenerationRecord, RunRecord
+from evoplat.families import Family, decode_stored, load_family
+from evoplat.jobs import EXECUTION_PARAMS, ExecutionSettings
+from evoplat.records import Checkpoint, FailureRecord, GenerationRecord, RunRecord, RunSetup
 from evoplat.store import Store
 
 log = logging.getLogger(__name__)
@@ -102,17 +102,64 @@ class WorkSummary:
     """Genomes whose metrics came from a worker's memo of earlier evaluations."""
 
 
+@dataclass(frozen=True)
+class ResolvedRun:
+    """A claimed run, resolved once: its setup, its family with resolved parameters, its
+    execution settings, and the key of the runs that are planned and evaluated together."""
+
+    run: RunRecord
+    setup: RunSetup
+    family: Family[Any]
+    family_params: dict[str, Any]
+    population: int
+    execution: ExecutionSettings
+
+    @classmethod
+    def of(cls, run: RunRecord, execution: ExecutionSettings) -> ResolvedRun:
+        setup = run.setup()
+        family = load_family(setup.family)
+        return cls(
+            run=run,
+            setup=setup,
+            family=family,
+            family_params=family.resolve(setup.family_params),
+            population=int(setup.algorithm_params.get("population") or 1),
+            execution=execution,
+        )
+
+    @property
+    def key(self) -> tuple[Any, ...]:
+        """Runs with equal keys share a plan (and their genomes an evaluation batch)."""
+        return (
+            self.setup.family,
+            self.family.evaluation_key(self.family_params),
+            self.population,
+            self.execution.unit,
+            self.execution.task_seconds,
+        )
+
+
 @dataclass
 class _Active:
-    run: RunRecord
+    resolved: ResolvedRun
     snapshot: Snapshot
-    key: tuple[Any, ...]
-    execution: dict[str, Any]
     program: RunProgram | None = None
     busy: bool = False
     # generation unit: the chunks of the current generation, and their failed attempts
     chunks: dict[int, list[Any] | None] = field(default_factory=dict)
     failures: list[GenomeFailure] = field(default_factory=list)
+
+    @property
+    def run(self) -> RunRecord:
+        return self.resolved.run
+
+    @property
+    def key(self) -> tuple[Any, ...]:
+        return self.resolved.key
+
+    @property
+    def execution(self) -> ExecutionSettings:
+        return self.resolved.execution
 
 
 @dataclass
@@ -165,7 +212,7 @@ class Driver:
         self.lease_seconds = lease_seconds
         self.max_active = max_active or 128 * max(1, executor.workers)
         self.execution_overrides = dict(execution or {})
-        self._experiment_execution: dict[int, dict[str, Any]] = {}
+        self._experiment_execution: dict[int, ExecutionSettings] = {}
         self.progress: Progress = progress or _Silent()
         self._stop = threading.Event()
         self._active: dict[int, _Active] = {}
@@ -284,7 +331,8 @@ class Driver:
         if not runs:
             return 0
         try:
-            snapshots = [self._snapshot(run) for run in runs]
+            resolved = [ResolvedRun.of(run, self._execution_of(run.experiment_id)) for run in runs]
+            snapshots = [self._snapshot(r) for r in resolved]
         except BaseException:
             # E.g. a corrupt checkpoint genome: refuse before anything is worked, and leave
             # these runs exactly as they were.
@@ -295,48 +343,35 @@ class Driver:
                     log.warning("could not give back run %s: %s", run.id, exc)
             raise
         self.progress.claimed(runs)
-        for run, snapshot in zip(runs, snapshots, strict=True):
-            family = load_family(run.setup().family)
-            fparams = family.resolve(run.setup().family_params)
-            execution = self._execution_of(run.experiment_id)
-            key = (
-                run.setup().family,
-                family.evaluation_key(fparams),
-                run.params["algorithm"].get("population"),
-                execution["unit"],
-                execution["task_seconds"],
-            )
-            self._active[run.id] = _Active(run, snapshot, key, execution)
+        for r, snapshot in zip(resolved, snapshots, strict=True):
+            self._active[r.run.id] = _Active(r, snapshot)
         return len(runs)
 
-    def _execution_of(self, experiment_id: int) -> dict[str, Any]:
+    def _execution_of(self, experiment_id: int) -> ExecutionSettings:
         if experiment_id not in self._experiment_execution:
             spec = self.store.experiment(experiment_id).spec
-            execution = dict(DEFAULT_EXECUTION)
-            execution.update(spec.get("execution") or {})
-            execution.update(self.execution_overrides)
-            self._experiment_execution[experiment_id] = execution
+            self._experiment_execution[experiment_id] = ExecutionSettings.of(
+                spec.get("execution"), self.execution_overrides
+            )
         return self._experiment_execution[experiment_id]
 
-    def _snapshot(self, run: RunRecord) -> Snapshot:
-        setup = run.setup()
-        cp = self.store.checkpoint(run.id)
+    def _snapshot(self, resolved: ResolvedRun) -> Snapshot:
+        setup, run_id = resolved.setup, resolved.run.id
+        cp = self.store.checkpoint(run_id)
         if cp is None:
             return Snapshot(setup, None)
         needed = load_algorithm(setup.algorithm).required_members(cp.state)
-        members = tuple(self.store.genomes(run.id, needed))
-        family = load_family(setup.family)
-        fparams = family.resolve(setup.family_params)
+        members = tuple(self.store.genomes(run_id, needed))
         for member in members:  # a genome that cannot be decoded stops the resume here
             decode_stored(
-                family,
+                resolved.family,
                 member.data,
-                fparams,
+                resolved.family_params,
                 url=self.store.url,
-                run_id=run.id,
+                run_id=run_id,
                 genome_id=member.genome_id,
             )
-        return Snapshot(setup, Checkpoint(run.id, cp.generation, cp.state, members))
+        return Snapshot(setup, Checkpoint(run_id, cp.generation, cp.state, members))
 
     # -- scheduling --------------------------------------------------------------------------
 
@@ -365,12 +400,10 @@ class Driver:
     def _plan(self, key: tuple[Any, ...], group: list[_Active]) -> _PlanState | None:
         if key in self._plans:
             return self._plans[key]
-        setup = group[0].snapshot.setup
-        family = load_family(setup.family)
-        fparams = family.resolve(setup.family_params)
-        population = int(group[0].run.params["algorithm"].get("population") or 1)
-        execution = group[0].execution
-        requested = execution["unit"]
+        first = group[0].resolved
+        setup, fparams, population = first.setup, first.family_params, first.population
+        execution = first.execution
+        requested = execution.unit
         if requested == "segment":
             seconds = 0.0
         else:
@@ -394,11 +427,11 @@ class Driver:
             population=population,
             runs=runs_in_key,
             workers=self.executor.workers,
-            task_seconds=execution["task_seconds"],
+            task_seconds=execution.task_seconds,
         )
         self.progress.planned(f"{setup.family}: {plan.describe()} on {self.executor.description}")
         state = _PlanState(
-            plan, plan.generations_per_task, setup.family, fparams, execution["task_seconds"]
+            plan, plan.generations_per_task, setup.family, fparams, execution.task_seconds
         )
         self._plans[key] = state
         return state
@@ -412,8 +445,8 @@ class Driver:
             Segment(
                 tuple(a.snapshot for a in group),
                 generations,
-                bool(group[0].execution["cache"]),
-                int(group[0].execution["max_attempts"]),
+                group[0].execution.cache,
+                group[0].execution.max_attempts,
             ),
             attempt=attempt,
             faults=faults,
@@ -442,8 +475,8 @@ class Driver:
                     state.family,
                     state.params,
                     tuple(data[start : start + chunk]),
-                    bool(active.execution["cache"]),
-                    int(active.execution["max_attempts"]),
+                    active.execution.cache,
+                    active.execution.max_attempts,
                     run_id=active.run.id,
                     generation=program.generation,
                     index=index,
@@ -592,7 +625,7 @@ class Driver:
             return
         if not run_ids:
             return
-        max_attempts = int(self._active[run_ids[0]].execution["max_attempts"])
+        max_attempts = self._active[run_ids[0]].execution.max_attempts
         self.store.record_failures(failures)
         faults = ticket.faults + (0 if exc.system else 1)
         what = "a worker died" if exc.system else "the work raised"

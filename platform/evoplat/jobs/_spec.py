@@ -103,6 +103,34 @@ EXECUTION_PARAMS: tuple[ParamSpec, ...] = (
 SWEEPABLE = ("family", "algorithm", "experiment.generations")
 
 
+def _execution_default(name: str) -> Any:
+    return next(p.default for p in EXECUTION_PARAMS if p.name == name)
+
+
+@dataclass(frozen=True)
+class ExecutionSettings:
+    """An experiment's ``[execution]`` table, typed; the defaults are
+    :data:`EXECUTION_PARAMS`'s (documented in the job file reference)."""
+
+    unit: str = _execution_default("unit")
+    task_seconds: float = _execution_default("task_seconds")
+    max_attempts: int = _execution_default("max_attempts")
+    cache: bool = _execution_default("cache")
+
+    @classmethod
+    def of(cls, *tables: Mapping[str, Any] | None) -> ExecutionSettings:
+        """The settings of ``tables`` (validated ``[execution]`` values), later ones winning."""
+        merged: dict[str, Any] = {}
+        for table in tables:
+            merged.update(table or {})
+        return cls(
+            unit=str(merged.get("unit", cls.unit)),
+            task_seconds=float(merged.get("task_seconds", cls.task_seconds)),
+            max_attempts=int(merged.get("max_attempts", cls.max_attempts)),
+            cache=bool(merged.get("cache", cls.cache)),
+        )
+
+
 @dataclass(frozen=True)
 class JobSpec:
     """A validated job.
