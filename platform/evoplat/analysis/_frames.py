@@ -15,7 +15,7 @@ from typing import Any, cast
 import pandas as pd
 
 from evoplat.errors import NotFoundError
-from evoplat.families import load_family
+from evoplat.families import load_family, resolved_family
 from evoplat.records import ExperimentRecord, RunRecord
 from evoplat.store import TABLE_COLUMNS, Store, StoreReader, loads, open_store
 
@@ -232,8 +232,7 @@ def ancestry_frame(source: Source, run_id: int, genome_id: int) -> pd.DataFrame:
     with _reader(source) as reader:
         run = reader.run(run_id)
         records = reader.ancestry(run_id, genome_id)
-    family = load_family(run.params["family"]["name"])
-    fparams = family.resolve({k: v for k, v in run.params["family"].items() if k != "name"})
+    family, fparams = resolved_family(run.params["family"])
     rows = []
     for depth, g in enumerate(records):
         row: dict[str, Any] = {

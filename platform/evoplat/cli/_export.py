@@ -26,7 +26,7 @@ from evoplat.analysis import (
 from evoplat.cli import _swap
 from evoplat.cli._common import DbOption, cli_errors, fail, one_line, open_db, out
 from evoplat.errors import CorruptRecordError, GenomeFormatError, InputError
-from evoplat.families import decode_stored, load_family
+from evoplat.families import decode_stored, resolved_family
 from evoplat.records import RunRecord
 from evoplat.store import TABLE_COLUMNS, SqlStore, StoreReader
 
@@ -159,8 +159,7 @@ def _raise_corrupt_genome(
     columns = TABLE_COLUMNS["genomes"]
     data_at, id_at = columns.index("data"), columns.index("genome_id")
     for run in runs:
-        family = load_family(run.params["family"]["name"])
-        fparams = family.resolve({k: v for k, v in run.params["family"].items() if k != "name"})
+        family, fparams = resolved_family(run.params["family"])
         for row in reader.rows("genomes", [run.id]):
             decode_stored(
                 family,

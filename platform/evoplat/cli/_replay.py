@@ -9,7 +9,7 @@ from typing import Annotated
 import typer
 
 from evoplat.cli._common import DbOption, cli_errors, fail, open_db, out
-from evoplat.families import decode_stored, load_family
+from evoplat.families import decode_stored, resolved_family
 from evoplat.records import GenomeRecord, RunRecord
 
 
@@ -65,8 +65,7 @@ def replay(
             record = reader.genomes(run.id, [genome_id])[0]
     finally:
         store.close()
-    family = load_family(run.params["family"]["name"])
-    fparams = family.resolve({k: v for k, v in run.params["family"].items() if k != "name"})
+    family, fparams = resolved_family(run.params["family"])
     genome = decode_stored(
         family, record.data, fparams, url=store.url, run_id=run.id, genome_id=record.genome_id
     )

@@ -19,7 +19,7 @@ from evoplat.cli._common import (
     print_json,
 )
 from evoplat.driver import holder_is_dead
-from evoplat.families import decode_stored, load_family
+from evoplat.families import decode_stored, load_family, resolved_family
 from evoplat.records import RunRecord
 
 
@@ -133,8 +133,7 @@ def show(
         now = store.clock()
     finally:
         store.close()
-    family = load_family(run.params["family"]["name"])
-    fparams = family.resolve({k: v for k, v in run.params["family"].items() if k != "name"})
+    family, fparams = resolved_family(run.params["family"])
     info = run_json(run, now)
     info["params"] = run.params
     info["summary"] = run.summary

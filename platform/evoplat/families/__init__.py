@@ -16,7 +16,12 @@ from evoplat.families._contract import (
     evaluate,
 )
 from evoplat.families._params import ParamSpec, resolve_params
-from evoplat.families._registry import ENTRY_POINT_GROUP, available_families, load_family
+from evoplat.families._registry import (
+    ENTRY_POINT_GROUP,
+    available_families,
+    load_family,
+    resolved_family,
+)
 from evoplat.families._stored import decode_stored
 
 __all__ = [
@@ -37,4 +42,5 @@ __all__ = [
     "evaluate",
     "load_family",
     "resolve_params",
+    "resolved_family",
 ]
