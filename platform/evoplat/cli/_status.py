@@ -126,9 +126,11 @@ def show(
             best = None
             if run.generation is not None:
                 rows = [
-                    row for row in reader.rows("generations", [run.id]) if row[1] == run.generation
+                    row
+                    for row in reader.generation_rows([run.id])
+                    if row.generation == run.generation
                 ]
-                best_id = int(rows[0][5])  # type: ignore[call-overload]
+                best_id = rows[0].best_genome_id
                 best = reader.genomes(run.id, [best_id])[0]
         now = store.clock()
     finally:

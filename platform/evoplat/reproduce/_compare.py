@@ -81,17 +81,20 @@ class _Replay:
     def members(self, table: str) -> dict[int, list[int]]:
         """generation -> genome ids of the population or the front, in order."""
         found: dict[int, list[int]] = {}
-        column = 3 if table == "population" else 4
-        for row in self.store.rows(table, [self.run_id]):  # type: ignore[arg-type]
-            generation, genome_id = int(row[1]), int(row[column])  # type: ignore[call-overload]
-            found.setdefault(generation, []).append(genome_id)
+        rows = (
+            self.store.population_rows([self.run_id])
+            if table == "population"
+            else self.store.front_rows([self.run_id])
+        )
+        for row in rows:
+            found.setdefault(row.generation, []).append(row.genome_id)
         return found
 
 
 def replay_lines(store: Store, run_id: int) -> dict[int, LoggedGenome]:
     """The recorded run's best individual per generation, in the log's terms."""
     replay = _Replay(store, run_id)
-    best = {int(row[1]): int(row[5]) for row in store.rows("generations", [run_id])}  # type: ignore[call-overload]
+    best = {row.generation: row.best_genome_id for row in store.generation_rows([run_id])}
     return {g: replay.logged(g, [gid])[0] for g, gid in best.items()}
 
 

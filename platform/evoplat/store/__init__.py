@@ -6,7 +6,15 @@ Only this package (and ``migrations/env.py``) imports SQLAlchemy and Alembic.
 from __future__ import annotations
 
 from evoplat.records import dumps
-from evoplat.store._contract import TABLE_COLUMNS, Store, StoreReader, TableName
+from evoplat.store._contract import (
+    TABLE_COLUMNS,
+    FrontRow,
+    GenerationRow,
+    PopulationRow,
+    Store,
+    StoreReader,
+    TableName,
+)
 from evoplat.store._schema import SchemaState, mismatch_message
 from evoplat.store._sql import SqlStore, open_store
 from evoplat.store._tables import loads
@@ -23,6 +31,9 @@ __all__ = [
     "DEFAULT_URL",
     "ENV_VAR",
     "TABLE_COLUMNS",
+    "FrontRow",
+    "GenerationRow",
+    "PopulationRow",
     "SchemaState",
     "SqlStore",
     "Store",

@@ -26,7 +26,7 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import AbstractContextManager
-from typing import Literal
+from typing import Literal, NamedTuple, cast
 
 from evoplat.records import (
     Checkpoint,
@@ -43,16 +43,41 @@ TableName = Literal[
 ]
 """The tables a reader can stream (the export's file names)."""
 
+
+class GenerationRow(NamedTuple):
+    """A row of the ``generations`` table as :meth:`StoreReader.rows` gives it."""
+
+    run_id: int
+    generation: int
+    population_size: int
+    front_size: int
+    children: int
+    best_genome_id: int
+    summary: str
+
+
+class PopulationRow(NamedTuple):
+    """A member of a generation's population (the ``population`` view)."""
+
+    run_id: int
+    generation: int
+    position: int
+    genome_id: int
+    in_front: bool
+
+
+class FrontRow(NamedTuple):
+    """A member of a generation's Pareto front (the ``fronts`` view)."""
+
+    run_id: int
+    generation: int
+    position: int
+    population_position: int | None
+    genome_id: int
+
+
 TABLE_COLUMNS: dict[str, tuple[str, ...]] = {
-    "generations": (
-        "run_id",
-        "generation",
-        "population_size",
-        "front_size",
-        "children",
-        "best_genome_id",
-        "summary",
-    ),
+    "generations": GenerationRow._fields,
     "genomes": (
         "run_id",
         "genome_id",
@@ -64,8 +89,8 @@ TABLE_COLUMNS: dict[str, tuple[str, ...]] = {
         "data",
         "metrics",
     ),
-    "population": ("run_id", "generation", "position", "genome_id", "in_front"),
-    "fronts": ("run_id", "generation", "position", "population_position", "genome_id"),
+    "population": PopulationRow._fields,
+    "fronts": FrontRow._fields,
     "failures": ("run_id", "generation", "genome_id", "attempt", "worker", "error", "created_at"),
     "lineages": (
         "run_id",
@@ -106,6 +131,21 @@ class StoreReader(ABC):
     def rows(self, table: TableName, run_ids: Sequence[int]) -> Iterator[tuple[object, ...]]:
         """Stream a table's rows for some runs (columns: :data:`TABLE_COLUMNS`), ordered by run
         and then by the table's key."""
+
+    def generation_rows(self, run_ids: Sequence[int]) -> Iterator[GenerationRow]:
+        """:meth:`rows` of ``generations``, typed."""
+        for row in self.rows("generations", run_ids):
+            yield cast(GenerationRow, row)
+
+    def population_rows(self, run_ids: Sequence[int]) -> Iterator[PopulationRow]:
+        """:meth:`rows` of ``population``, typed."""
+        for row in self.rows("population", run_ids):
+            yield cast(PopulationRow, row)
+
+    def front_rows(self, run_ids: Sequence[int]) -> Iterator[FrontRow]:
+        """:meth:`rows` of ``fronts``, typed."""
+        for row in self.rows("fronts", run_ids):
+            yield cast(FrontRow, row)
 
     @abstractmethod
     def genomes(self, run_id: int, genome_ids: Sequence[int]) -> list[GenomeRecord]:

@@ -10,7 +10,14 @@ from sqlalchemy import Connection, Table, and_, bindparam, func, select, text
 from evoplat.errors import NotFoundError
 from evoplat.records import Checkpoint, ExperimentRecord, GenomeRecord, RunRecord
 from evoplat.store import _tables as tables
-from evoplat.store._contract import TABLE_COLUMNS, StoreReader, TableName
+from evoplat.store._contract import (
+    TABLE_COLUMNS,
+    FrontRow,
+    GenerationRow,
+    PopulationRow,
+    StoreReader,
+    TableName,
+)
 from evoplat.store._tables import is_row_id, loads
 
 _ROW_BATCH = 5000
@@ -126,6 +133,10 @@ class SnapshotReader(StoreReader):
             .order_by(source.c[order])
         )
         result = self._conn.execution_options(yield_per=_ROW_BATCH).execute(query)
+        if table == "generations":
+            for row in result:
+                yield GenerationRow(*row)
+            return
         for row in result:
             yield tuple(row)
 
@@ -143,11 +154,11 @@ class SnapshotReader(StoreReader):
             if table == "population":
                 in_front = set(front)
                 for position, gid in enumerate(population):
-                    yield (run_id, generation, position, gid, gid in in_front)
+                    yield PopulationRow(run_id, generation, position, gid, gid in in_front)
             else:
                 where = {gid: i for i, gid in enumerate(population)}
                 for position, gid in enumerate(front):
-                    yield (run_id, generation, position, where.get(gid), gid)
+                    yield FrontRow(run_id, generation, position, where.get(gid), gid)
 
     def genomes(self, run_id: int, genome_ids: Sequence[int]) -> list[GenomeRecord]:
         if not genome_ids:
