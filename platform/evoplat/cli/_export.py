@@ -151,7 +151,7 @@ def _cannot_write(out_dir: Path, target: Path, exc: OSError, kept: str) -> typer
 
 def _raise_corrupt_genome(
     reader: StoreReader,
-    runs: list,  # type: ignore[type-arg]
+    runs: list[RunRecord],
     url: str,
     exc: GenomeFormatError,
 ) -> NoReturn:

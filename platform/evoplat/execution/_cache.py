@@ -65,7 +65,9 @@ class EvaluationCache:
             if len(entries) > self.max_entries:
                 for old in list(entries)[: len(entries) // 2]:
                     del entries[old]
-        return out, failures  # type: ignore[return-value]
+        filled = [m for m in out if m is not None]  # every position has its metrics now
+        assert len(filled) == len(out)
+        return filled, failures
 
     def clear(self) -> None:
         self._entries.clear()

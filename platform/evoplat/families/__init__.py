@@ -15,7 +15,7 @@ from evoplat.families._contract import (
     Scaffolding,
     evaluate,
 )
-from evoplat.families._params import ParamSpec, resolve_params
+from evoplat.families._params import ParamKind, ParamSpec, resolve_params
 from evoplat.families._registry import (
     ENTRY_POINT_GROUP,
     available_families,
@@ -33,6 +33,7 @@ __all__ = [
     "MetricSpec",
     "Metrics",
     "ParamError",
+    "ParamKind",
     "ParamSpec",
     "Params",
     "RandomStream",

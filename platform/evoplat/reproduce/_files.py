@@ -16,6 +16,8 @@ from evoplat.errors import InputError
 def read_ini(path: str | Path) -> dict[str, dict[str, str]]:
     """The sections of an ``evs.ini`` (keys keep their case; ``;`` and ``#`` start comments)."""
     parser = configparser.ConfigParser(inline_comment_prefixes=(";", "#"), interpolation=None)
+    # typeshed declares optionxform a method; assigning str is configparser's documented way
+    # to keep the keys' case.
     parser.optionxform = str  # type: ignore[assignment,method-assign]
     try:
         with open(path, encoding="utf-8") as handle:

@@ -31,7 +31,15 @@ from typing import Any, ClassVar, get_type_hints
 
 import numpy as np
 
-from evoplat.families import Family, MetricSpec, Params, ParamSpec, RandomStream, Scaffolding
+from evoplat.families import (
+    Family,
+    MetricSpec,
+    ParamKind,
+    Params,
+    ParamSpec,
+    RandomStream,
+    Scaffolding,
+)
 from evoplat_workers.assembly import _genome, _options, _variation
 from evoplat_workers.assembly._coefficients import (
     coefficients_from_json,
@@ -84,6 +92,9 @@ MAX_SUBSTEPS = 100
 """The most physics steps per control step (``substeps``; 2 in the dissertation)."""
 
 
+_KINDS: dict[type, ParamKind] = {int: "int", float: "float", bool: "bool", str: "str"}
+
+
 def _simulator_params() -> tuple[ParamSpec, ...]:
     """One parameter per ``SimOptions`` field, with the [code] value as default."""
     hints = get_type_hints(SimOptions)
@@ -91,7 +102,7 @@ def _simulator_params() -> tuple[ParamSpec, ...]:
     for f in dataclasses.fields(SimOptions):
         if f.name in _RENAMED:
             continue
-        kind = {int: "int", float: "float", bool: "bool", str: "str"}[hints[f.name]]
+        kind = _KINDS[hints[f.name]]
         choices = _options._CHOICES.get(f.name)
         minimum: float | None = None
         maximum: float | None = None
@@ -103,7 +114,7 @@ def _simulator_params() -> tuple[ParamSpec, ...]:
         specs.append(
             ParamSpec(
                 f.name,
-                kind,  # type: ignore[arg-type]
+                kind,
                 f.default,
                 _SIM_HELP.get(f.name, "simulator option (see SimOptions)"),
                 choices=choices,

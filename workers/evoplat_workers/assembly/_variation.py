@@ -240,4 +240,6 @@ def _with(controller: Controller, lists: Connections) -> Controller:
 
 
 def _replace(controller: Controller, fields: Mapping[str, tuple[object, ...]]) -> Controller:
+    # The connection fields by name: mypy checks dataclasses.replace's keywords against the
+    # fields' own types, which a mapping of field names cannot state.
     return dataclasses.replace(controller, **fields)  # type: ignore[arg-type]
