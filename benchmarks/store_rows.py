@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 
 from evoplat.driver import submit
-from evoplat.execution import RunProgram, Snapshot
+from evoplat.execution import RunProgram, RunState
 from evoplat.families import evaluate
 from evoplat.jobs import parse_job
 from evoplat.store import open_store
@@ -50,7 +50,7 @@ def records(generations: int) -> list:
         "default",
         generations,
     )
-    program = RunProgram.build(Snapshot(setup, None))
+    program = RunProgram.build(RunState(setup, None))
     out = []
     while not program.finished:
         genomes = program.ask()

@@ -34,9 +34,9 @@ from evoplat.execution import (
     Plan,
     Probe,
     RunProgram,
+    RunState,
     Segment,
     SegmentResult,
-    Snapshot,
     TaskFailed,
     Ticket,
     generations_for,
@@ -142,7 +142,7 @@ class ResolvedRun:
 @dataclass
 class _Active:
     resolved: ResolvedRun
-    snapshot: Snapshot
+    state: RunState
     program: RunProgram | None = None
     busy: bool = False
     # generation unit: the chunks of the current generation, and their failed attempts
@@ -332,7 +332,7 @@ class Driver:
             return 0
         try:
             resolved = [ResolvedRun.of(run, self._execution_of(run.experiment_id)) for run in runs]
-            snapshots = [self._snapshot(r) for r in resolved]
+            states = [self._run_state(r) for r in resolved]
         except BaseException:
             # E.g. a corrupt checkpoint genome: refuse before anything is worked, and leave
             # these runs exactly as they were.
@@ -343,8 +343,8 @@ class Driver:
                     log.warning("could not give back run %s: %s", run.id, exc)
             raise
         self.progress.claimed(runs)
-        for r, snapshot in zip(resolved, snapshots, strict=True):
-            self._active[r.run.id] = _Active(r, snapshot)
+        for r, state in zip(resolved, states, strict=True):
+            self._active[r.run.id] = _Active(r, state)
         return len(runs)
 
     def _execution_of(self, experiment_id: int) -> ExecutionSettings:
@@ -355,11 +355,11 @@ class Driver:
             )
         return self._experiment_execution[experiment_id]
 
-    def _snapshot(self, resolved: ResolvedRun) -> Snapshot:
+    def _run_state(self, resolved: ResolvedRun) -> RunState:
         setup, run_id = resolved.setup, resolved.run.id
         cp = self.store.checkpoint(run_id)
         if cp is None:
-            return Snapshot(setup, None)
+            return RunState(setup, None)
         needed = load_algorithm(setup.algorithm).required_members(cp.state)
         members = tuple(self.store.genomes(run_id, needed))
         for member in members:  # a genome that cannot be decoded stops the resume here
@@ -371,7 +371,7 @@ class Driver:
                 run_id=run_id,
                 genome_id=member.genome_id,
             )
-        return Snapshot(setup, Checkpoint(run_id, cp.generation, cp.state, members))
+        return RunState(setup, Checkpoint(run_id, cp.generation, cp.state, members))
 
     # -- scheduling --------------------------------------------------------------------------
 
@@ -380,7 +380,7 @@ class Driver:
         for active in list(self._active.values()):
             if active.busy:
                 continue
-            if active.snapshot.finished and active.program is None:
+            if active.state.finished and active.program is None:
                 self._finish(active.run.id, summary)
                 continue
             idle.setdefault(active.key, []).append(active)
@@ -443,7 +443,7 @@ class Driver:
             a.busy = True
         ticket = Ticket(
             Segment(
-                tuple(a.snapshot for a in group),
+                tuple(a.state for a in group),
                 generations,
                 group[0].execution.cache,
                 group[0].execution.max_attempts,
@@ -456,11 +456,11 @@ class Driver:
 
     def _submit_generation(self, active: _Active, state: _PlanState, summary: WorkSummary) -> None:
         if active.program is None:
-            active.program = RunProgram.build(active.snapshot)
+            active.program = RunProgram.build(active.state)
         program = active.program
         if program.finished:
             active.program = None
-            active.snapshot = program.snapshot()
+            active.state = program.run_state()
             return
         program.ask()
         data = program.asked_data()
@@ -525,8 +525,8 @@ class Driver:
         following = []
         for r in mine:
             active = self._active[r.run_id]
-            active.snapshot = r.snapshot
-            if not r.snapshot.finished:
+            active.state = r.state
+            if not r.state.finished:
                 following.append(active)
         if following and not self._stop.is_set():
             self._submit_segment(following, state.generations_per_task, attempt=1)
@@ -538,7 +538,7 @@ class Driver:
                 if not self._record(held, record, summary):
                     break
             else:
-                if r.snapshot.finished:
+                if r.state.finished:
                     self._finish(r.run_id, summary)
 
     def _chunk_done(self, chunk: Chunk, result: EvaluationResult, summary: WorkSummary) -> None:
@@ -568,7 +568,7 @@ class Driver:
         if not self._record(active, record, summary):
             return
         active.busy = False
-        active.snapshot = program.snapshot()
+        active.state = program.run_state()
         if program.finished:
             active.program = None
             self._finish(active.run.id, summary)
@@ -609,7 +609,7 @@ class Driver:
         unit = ticket.unit
         if isinstance(unit, Segment):
             run_ids = [r for r in unit.run_ids if r in self._active]
-            generation = {r: self._active[r].snapshot.next_generation for r in run_ids}
+            generation = {r: self._active[r].state.next_generation for r in run_ids}
             failures = [
                 FailureRecord(r, generation[r], None, ticket.attempt, exc.worker, exc.error)
                 for r in run_ids

@@ -10,7 +10,7 @@ from evoplat.execution._contract import Executor, TaskFailed, Ticket
 from evoplat.execution._guard import GenomeFailure, worst_metrics
 from evoplat.execution._inline import InlineExecutor
 from evoplat.execution._plan import Plan, generations_for, make_plan
-from evoplat.execution._program import RunProgram, Snapshot
+from evoplat.execution._program import RunProgram, RunState
 from evoplat.execution._units import Chunk, Probe, Segment, WorkUnit, run_unit
 from evoplat.execution._work import (
     EvaluationResult,
@@ -30,9 +30,9 @@ __all__ = [
     "Plan",
     "Probe",
     "RunProgram",
+    "RunState",
     "Segment",
     "SegmentResult",
-    "Snapshot",
     "TaskFailed",
     "Ticket",
     "WorkUnit",

@@ -2,7 +2,7 @@
 
 The same program runs in the driver (evaluations farmed out in chunks) or inside a worker
 (several generations at once, for cheap families). Either way it is rebuilt from a
-:class:`Snapshot` - the run's setup plus its last checkpoint and the genomes that checkpoint
+:class:`RunState` - the run's setup plus its last checkpoint and the genomes that checkpoint
 names - so where it runs never changes what it computes.
 """
 
@@ -27,7 +27,7 @@ from evoplat.records import (
 
 
 @dataclass(frozen=True)
-class Snapshot:
+class RunState:
     """Everything needed to continue a run: its setup and its last checkpoint (if any)."""
 
     setup: RunSetup
@@ -62,14 +62,14 @@ class RunProgram:
         self._last_generation: int | None = None
 
     @classmethod
-    def build(cls, snapshot: Snapshot) -> RunProgram:
-        """The program at ``snapshot`` (a fresh run when it has no checkpoint)."""
-        setup = snapshot.setup
+    def build(cls, state: RunState) -> RunProgram:
+        """The program at ``state`` (a fresh run when it has no checkpoint)."""
+        setup = state.setup
         family = load_family(setup.family)
         fparams = family.resolve(setup.family_params)
         algorithm_cls = load_algorithm(setup.algorithm)
         aparams = algorithm_cls.resolve(setup.algorithm_params, family)
-        cp = snapshot.checkpoint
+        cp = state.checkpoint
         if cp is None:
             algorithm = algorithm_cls.create(
                 family, fparams, aparams, seed=setup.seed, rng=setup.rng
@@ -169,14 +169,14 @@ class RunProgram:
             lineages=outcome.lineages,
         )
 
-    def snapshot(self) -> Snapshot:
+    def run_state(self) -> RunState:
         """The program's state at the current generation boundary."""
         if self._last_generation is None:
-            return Snapshot(self.setup, None)
+            return RunState(self.setup, None)
         state = self._algorithm.state()
         members = tuple(self._members[g] for g in self._algorithm.required_members(state))
         cp = Checkpoint(self.setup.run_id, self._last_generation, state, members)
-        return Snapshot(self.setup, cp)
+        return RunState(self.setup, cp)
 
 
 def _individual(family: Family[Any], params: dict[str, Any], record: GenomeRecord) -> Individual:

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from evoplat.execution import _work
-from evoplat.execution._program import Snapshot
+from evoplat.execution._program import RunState
 
 
 @dataclass(frozen=True)
@@ -29,14 +29,14 @@ class Segment:
     """Advance runs in lockstep by up to ``generations`` generations (cheap families): gives
     one :class:`~evoplat.execution.SegmentResult` per run."""
 
-    snapshots: tuple[Snapshot, ...]
+    states: tuple[RunState, ...]
     generations: int
     cache: bool
     attempts: int
 
     @property
     def run_ids(self) -> tuple[int, ...]:
-        return tuple(s.setup.run_id for s in self.snapshots)
+        return tuple(s.setup.run_id for s in self.states)
 
 
 @dataclass(frozen=True)
@@ -63,7 +63,7 @@ def run_unit(unit: WorkUnit, stop: Callable[[], bool] | None = None) -> Any:
     """Run ``unit`` here; ``stop`` (in the submitter's process) abandons it between steps."""
     if isinstance(unit, Segment):
         return _work.advance_runs(
-            list(unit.snapshots), unit.generations, unit.cache, unit.attempts, stop=stop
+            list(unit.states), unit.generations, unit.cache, unit.attempts, stop=stop
         )
     if isinstance(unit, Chunk):
         return _work.evaluate_genomes(

@@ -23,7 +23,7 @@ from typing import Any
 from evoplat.algorithms import DefaultStream
 from evoplat.execution._cache import PROCESS_CACHE
 from evoplat.execution._guard import GenomeFailure, evaluate_guarded
-from evoplat.execution._program import RunProgram, Snapshot
+from evoplat.execution._program import RunProgram, RunState
 from evoplat.families import Family, Metrics, evaluate, load_family
 from evoplat.records import GenerationRecord
 
@@ -66,7 +66,7 @@ class SegmentResult:
 
     run_id: int
     records: list[GenerationRecord]
-    snapshot: Snapshot
+    state: RunState
     seconds: float
     genomes: int = 0
     """Genomes the whole task made (all its runs)."""
@@ -96,7 +96,7 @@ def evaluate_genomes(
 
 
 def advance_runs(
-    snapshots: Sequence[Snapshot],
+    states: Sequence[RunState],
     generations: int,
     cache: bool = True,
     attempts: int = 3,
@@ -113,7 +113,7 @@ def advance_runs(
     """
     start = time.perf_counter()
     made = evaluated = 0
-    programs = [RunProgram.build(s) for s in snapshots]
+    programs = [RunProgram.build(s) for s in states]
     records: dict[int, list[GenerationRecord]] = {p.run_id: [] for p in programs}
     for _ in range(generations):
         _check(stop)
@@ -153,7 +153,7 @@ def advance_runs(
                 offset += size
     seconds = time.perf_counter() - start
     return [
-        SegmentResult(p.run_id, records[p.run_id], p.snapshot(), seconds, made, evaluated)
+        SegmentResult(p.run_id, records[p.run_id], p.run_state(), seconds, made, evaluated)
         for p in programs
     ]
 
