@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
-from evoplat.driver._driver import DEFAULT_EXECUTION, Driver, Progress, WorkSummary
+from evoplat.driver._driver import DEFAULT_EXECUTION, Driver
 from evoplat.driver._owner import Owner, holder_is_dead
 from evoplat.driver._submit import check_submittable, stored_spec, submit
+from evoplat.driver._summary import Progress, WorkSummary
 
 __all__ = [
     "DEFAULT_EXECUTION",

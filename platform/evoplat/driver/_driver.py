@@ -20,11 +20,14 @@ import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
-from typing import Any, Protocol
+from typing import Any
 
 from evoplat.algorithms import load_algorithm
 from evoplat.driver._heartbeat import Heartbeat
 from evoplat.driver._owner import Owner, holder_is_dead
+from evoplat.driver._resolved import ResolvedRun
+from evoplat.driver._retry import next_step
+from evoplat.driver._summary import Progress, Silent, WorkSummary
 from evoplat.errors import EvoplatError, LeaseLostError
 from evoplat.execution import (
     Chunk,
@@ -42,101 +45,12 @@ from evoplat.execution import (
     generations_for,
     make_plan,
 )
-from evoplat.families import Family, decode_stored, load_family
+from evoplat.families import decode_stored
 from evoplat.jobs import EXECUTION_PARAMS, ExecutionSettings
-from evoplat.records import Checkpoint, FailureRecord, GenerationRecord, RunRecord, RunSetup
+from evoplat.records import Checkpoint, FailureRecord, GenerationRecord, RunRecord
 from evoplat.store import Store
 
 log = logging.getLogger(__name__)
-
-
-class Progress(Protocol):
-    """What the driver reports while it works (the CLI draws progress bars from it)."""
-
-    def claimed(self, runs: Sequence[RunRecord]) -> None: ...
-
-    def planned(self, description: str) -> None: ...
-
-    def recorded(self, record: GenerationRecord, generations: int) -> None: ...
-
-    def finished(self, run_id: int, status: str) -> None: ...
-
-
-class _Silent:
-    def claimed(self, runs: Sequence[RunRecord]) -> None:
-        pass
-
-    def planned(self, description: str) -> None:
-        pass
-
-    def recorded(self, record: GenerationRecord, generations: int) -> None:
-        pass
-
-    def finished(self, run_id: int, status: str) -> None:
-        pass
-
-
-@dataclass
-class WorkSummary:
-    """What one :meth:`Driver.work` call did."""
-
-    finished: list[int] = field(default_factory=list)
-    failed: list[int] = field(default_factory=list)
-    interrupted: list[int] = field(default_factory=list)
-    lost: list[int] = field(default_factory=list)
-    """Runs whose lease this driver lost while working them."""
-    given_up: list[int] = field(default_factory=list)
-    """Of those, the ones nobody works on now (set by the caller that checks)."""
-    generations: int = 0
-    genomes: int = 0
-    seconds: float = 0.0
-    stopped: bool = False
-    record_seconds: float = 0.0
-    """Time spent writing generations."""
-    task_seconds: float = 0.0
-    """Compute time the finished work units reported (summed over workers)."""
-    tasks: int = 0
-    evaluations: int = 0
-    """Genomes simulated."""
-    cache_hits: int = 0
-    """Genomes whose metrics came from a worker's memo of earlier evaluations."""
-
-
-@dataclass(frozen=True)
-class ResolvedRun:
-    """A claimed run, resolved once: its setup, its family with resolved parameters, its
-    execution settings, and the key of the runs that are planned and evaluated together."""
-
-    run: RunRecord
-    setup: RunSetup
-    family: Family[Any]
-    family_params: dict[str, Any]
-    population: int
-    execution: ExecutionSettings
-
-    @classmethod
-    def of(cls, run: RunRecord, execution: ExecutionSettings) -> ResolvedRun:
-        setup = run.setup()
-        family = load_family(setup.family)
-        return cls(
-            run=run,
-            setup=setup,
-            family=family,
-            family_params=family.resolve(setup.family_params),
-            population=int(setup.algorithm_params.get("population") or 1),
-            execution=execution,
-        )
-
-    @property
-    def key(self) -> tuple[Any, ...]:
-        """Runs with equal keys share a plan (and their genomes an evaluation batch)."""
-        return (
-            self.setup.family,
-            self.family.evaluation_key(self.family_params),
-            self.population,
-            self.execution.unit,
-            self.execution.task_seconds,
-        )
 
 
 @dataclass
@@ -175,8 +89,6 @@ DEFAULT_EXECUTION: dict[str, Any] = {spec.name: spec.default for spec in EXECUTI
 """The ``[execution]`` settings of an experiment whose stored job has none (the job file
 reference's defaults, from one place)."""
 _RECLAIM_SECONDS = 5.0
-_SYSTEM_ATTEMPTS = 10
-"""Attempts of a work unit whose workers keep dying before its run fails."""
 
 
 class Driver:
@@ -213,7 +125,7 @@ class Driver:
         self.max_active = max_active or 128 * max(1, executor.workers)
         self.execution_overrides = dict(execution or {})
         self._experiment_execution: dict[int, ExecutionSettings] = {}
-        self.progress: Progress = progress or _Silent()
+        self.progress: Progress = progress or Silent()
         self._stop = threading.Event()
         self._active: dict[int, _Active] = {}
         self._plans: dict[tuple[Any, ...], _PlanState] = {}
@@ -627,19 +539,15 @@ class Driver:
             return
         max_attempts = self._active[run_ids[0]].execution.max_attempts
         self.store.record_failures(failures)
-        faults = ticket.faults + (0 if exc.system else 1)
         what = "a worker died" if exc.system else "the work raised"
         log.warning("task failed (attempt %d, %s): %s", ticket.attempt, what, exc.error)
-        # A dead worker or node says nothing about the work: it is retried on another worker
-        # up to _SYSTEM_ATTEMPTS times; work that raises is retried up to max_attempts times.
-        if (exc.system and ticket.attempt < _SYSTEM_ATTEMPTS) or (
-            not exc.system and faults < max_attempts
-        ):
+        step, faults = next_step(ticket, exc, max_attempts, runs=len(run_ids))
+        if step == "retry":
             retry = Ticket(unit, ticket.attempt + 1, faults, stop=ticket.stop)
             self._tickets.append(self.executor.submit(retry))
             return
-        if isinstance(unit, Segment) and len(run_ids) > 1:
-            # Find the run at fault: retry each run alone, with one attempt left.
+        if step == "split":
+            assert isinstance(unit, Segment)
             for r in run_ids:
                 active = self._active[r]
                 self._submit_segment(
