@@ -140,8 +140,12 @@ class Database:
         has expired), or this host's for SQLite (a file on one host)."""
         if self.is_sqlite:
             return time.time()
-        with self.read() as conn:
-            now = float(conn.execute(text(_SERVER_CLOCK)).scalar_one())
+
+        def read_clock() -> float:
+            with self.read() as conn:
+                return self.now(conn)
+
+        now = self.retry(read_clock)
         if not self._clock_checked:
             self._clock_checked = True
             skew = time.time() - now
