@@ -20,7 +20,7 @@ from typing import Any
 
 from evoplat.errors import ClusterUnavailableError
 from evoplat.execution._contract import Executor, TaskFailed, Ticket
-from evoplat.execution._units import Probe, WorkUnit, run_unit
+from evoplat.execution._units import Chunk, Probe, Segment, run_unit
 
 # Set before ray is imported: no usage reports leave this machine, and Ray stays quiet.
 os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
@@ -40,8 +40,15 @@ log = logging.getLogger(__name__)
 
 # Ray does not retry evaluation work itself: a task whose worker died comes back as a system
 # failure, which the driver records (which worker, what Ray said) and retries.
+# One task function per kind of unit: the workers' process titles (ray::_advance,
+# ray::_evaluate) say what they are doing.
 @ray.remote(num_cpus=1, max_retries=0)
-def _run(unit: WorkUnit) -> Any:
+def _advance(unit: Segment) -> Any:
+    return run_unit(unit)
+
+
+@ray.remote(num_cpus=1, max_retries=0)
+def _evaluate(unit: Chunk) -> Any:
     return run_unit(unit)
 
 
@@ -107,9 +114,12 @@ class RayExecutor(Executor):
 
     def submit(self, ticket: Ticket) -> Ticket:
         unit = ticket.unit
-        self._refs[ticket.id] = (
-            _probe.remote(unit) if isinstance(unit, Probe) else _run.remote(unit)
-        )
+        if isinstance(unit, Segment):
+            self._refs[ticket.id] = _advance.remote(unit)
+        elif isinstance(unit, Chunk):
+            self._refs[ticket.id] = _evaluate.remote(unit)
+        else:
+            self._refs[ticket.id] = _probe.remote(unit)
         return ticket
 
     def wait(self, tickets: Sequence[Ticket], timeout: float | None) -> list[Ticket]:
