@@ -136,6 +136,7 @@ class ScaffoldedFamily(CountingFamily):
         MetricSpec("connections", "min", "b"),
     )
     objectives: ClassVar[tuple[str, ...]] = ("goal",)
+    scaffolded: ClassVar[bool] = True
 
     def scaffolding(self, params: Params) -> Scaffolding:
         return _StubScaffolding()

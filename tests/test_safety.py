@@ -29,6 +29,7 @@ from pathlib import Path
 
 import pytest
 import sqlalchemy as sa
+from sample_jobs import TINY_JOB
 from typer.testing import CliRunner
 
 from evoplat.cli import app
@@ -695,22 +696,6 @@ def test_no_sql_is_compiled_with_literal_values() -> None:
 # -- (c) passwords -----------------------------------------------------------------------------
 
 PASSWORD = "s3cretpw"
-
-TINY_JOB = """
-[experiment]
-name = "tiny"
-seed = 3
-replicates = 2
-generations = 2
-
-[family]
-name = "arrowbot"
-segments = 3
-
-[algorithm]
-name = "stochastic-pareto"
-population = 6
-"""
 
 
 def with_password(url: str, password: str = PASSWORD) -> str:

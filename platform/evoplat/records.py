@@ -245,6 +245,11 @@ class NewRun:
     params: dict[str, Any]
     point: dict[str, Any]
 
+    @property
+    def generations(self) -> int:
+        """How many generations the run evolves (its resolved ``experiment.generations``)."""
+        return int(self.params["experiment"]["generations"])
+
 
 @dataclass(frozen=True)
 class NewExperiment:

@@ -37,6 +37,7 @@ from typing import Any
 import pytest
 import sqlalchemy as sa
 from alembic import command
+from sample_jobs import TINY_JOB
 from typer.testing import CliRunner
 
 from evoplat.cli import app
@@ -46,21 +47,6 @@ from conftest import ROOT, postgres_base_url, write_job
 
 runner = CliRunner()
 
-TINY_JOB = """
-[experiment]
-name = "tiny"
-seed = 3
-replicates = 2
-generations = 2
-
-[family]
-name = "arrowbot"
-segments = 3
-
-[algorithm]
-name = "stochastic-pareto"
-population = 6
-"""
 
 FRESH_JOB = TINY_JOB.replace('name = "tiny"', 'name = "fresh"')
 """A valid job that no database here holds yet: a command given it would have work to do."""

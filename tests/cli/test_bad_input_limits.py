@@ -12,25 +12,12 @@ import time
 from pathlib import Path
 
 import pytest
+from sample_jobs import tiny_job
 from test_bad_input import Outcome, assert_one_error_line, cli, tree
 
 from conftest import write_job
 
-JOB = """
-[experiment]
-name = "limits"
-seed = 3
-replicates = 2
-generations = 2
-
-[family]
-name = "arrowbot"
-segments = 3
-
-[algorithm]
-name = "stochastic-pareto"
-population = 6
-"""
+JOB = tiny_job("limits")
 
 AXES = ["family.p_morphology", "family.p_modify", "family.p_insert", "family.insert_delete_ratio"]
 FORTY = "[" + ", ".join(str(i / 40) for i in range(40)) + "]"

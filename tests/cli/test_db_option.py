@@ -14,6 +14,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from sample_jobs import TINY_JOB
 
 import evoplat.analysis as ea
 from evoplat.errors import NotFoundError
@@ -22,22 +23,6 @@ from conftest import write_job
 from console_script import assert_one_error_line, everything, run_all
 
 pytestmark = pytest.mark.slow
-
-TINY_JOB = """
-[experiment]
-name = "tiny"
-seed = 3
-replicates = 2
-generations = 2
-
-[family]
-name = "arrowbot"
-segments = 3
-
-[algorithm]
-name = "stochastic-pareto"
-population = 6
-"""
 
 
 NOT_CREATING = [

@@ -30,6 +30,7 @@ from contextlib import closing
 from pathlib import Path
 
 import pytest
+from sample_jobs import tiny_job
 
 from evoplat.cli import _swap
 
@@ -37,21 +38,7 @@ from conftest import write_job
 
 pytestmark = pytest.mark.slow
 
-TINY_JOB = """
-[experiment]
-name = "tiny"
-seed = 3
-replicates = 2
-generations = 2
-
-[family]
-name = "arrowbot"
-segments = 3
-
-[algorithm]
-name = "stochastic-pareto"
-population = 8
-"""
+TINY_JOB = tiny_job(population=8)
 TABLES = ("runs", "generations", "genomes", "population", "fronts", "lineages")
 FILES = sorted(f"{table}.parquet" for table in TABLES)
 WRITTEN_ORDER = [f"{table}.parquet" for table in TABLES]

@@ -27,6 +27,7 @@ from pathlib import Path
 
 import pytest
 import sqlalchemy as sa
+from sample_jobs import tiny_job
 
 from evoplat.errors import StoreError
 from evoplat.store import open_store
@@ -34,21 +35,7 @@ from evoplat.store import open_store
 from conftest import write_job
 from console_script import Outcome, assert_one_error_line, everything, run_all
 
-JOB = """
-[experiment]
-name = "tiny"
-seed = 3
-replicates = 2
-generations = 2
-
-[family]
-name = "arrowbot"
-segments = 3
-
-[algorithm]
-name = "stochastic-pareto"
-population = 6
-"""
+JOB = tiny_job()
 
 LATER_JOB = JOB.replace('name = "tiny"', 'name = "later"')
 

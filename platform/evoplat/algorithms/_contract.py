@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 from evoplat.families import Family, Metrics, ParamSpec, resolve_params
-from evoplat.records import LineageRecord
+from evoplat.records import GenomeRecord, GenomeRow, LineageRecord, dumps_numbers
 
 MAX_POPULATION = 10_000
 """The largest ``population`` an algorithm accepts (docs/job-files.md#limits): 50 times the
@@ -47,6 +47,33 @@ class Individual:
     operator: str
     genome: Any
     metrics: Metrics | None = None
+
+    @classmethod
+    def stored(cls, record: GenomeRecord, genome: Any) -> Individual:
+        """A stored genome, ``genome`` its decoded value (a checkpoint member)."""
+        return cls(
+            genome_id=record.genome_id,
+            local_id=record.local_id,
+            parent_id=record.parent_id,
+            lineage_id=record.lineage_id,
+            birth_generation=record.birth_generation,
+            operator=record.operator,
+            genome=genome,
+            metrics=dict(record.metrics),
+        )
+
+    def row(self, data: bytes) -> GenomeRow:
+        """The genome as transported and stored, with ``data`` its family's bytes."""
+        return (
+            self.genome_id,
+            self.local_id,
+            self.parent_id,
+            self.lineage_id,
+            self.birth_generation,
+            self.operator,
+            data,
+            dumps_numbers(self.metrics or {}),
+        )
 
 
 @dataclass(frozen=True)

@@ -96,7 +96,7 @@ class ScaffoldingLineages(Algorithm):
     @classmethod
     def resolve(cls, raw: Mapping[str, Any], family: Family[Any]) -> dict[str, Any]:
         params = resolve_params(cls.params, raw)
-        if type(family).scaffolding is Family.scaffolding:
+        if not family.scaffolded:
             raise ParamError(
                 "name",
                 f"an algorithm for family {family.name} (scaffolding-lineages needs a family "

@@ -15,7 +15,7 @@ from typing import Any, cast
 import pandas as pd
 
 from evoplat.errors import NotFoundError
-from evoplat.families import load_family, resolved_family
+from evoplat.jobs import ResolvedRun
 from evoplat.records import ExperimentRecord, RunRecord
 from evoplat.store import TABLE_COLUMNS, Store, StoreReader, loads, open_store
 
@@ -146,12 +146,9 @@ def genomes_table(
     cols = TABLE_COLUMNS["genomes"]
     rows = []
     for run in selected:
-        family = load_family(run.params["family"]["name"]) if decode else None
-        fparams = (
-            family.resolve({k: v for k, v in run.params["family"].items() if k != "name"})
-            if family
-            else None
-        )
+        resolved = ResolvedRun.of(run) if decode else None
+        family = resolved.family if resolved else None
+        fparams = resolved.family_params if resolved else None
         for row in reader.rows("genomes", [run.id]):
             item = dict(zip(cols, row, strict=True))
             data = cast(bytes, item.pop("data"))
@@ -232,7 +229,8 @@ def ancestry_frame(source: Source, run_id: int, genome_id: int) -> pd.DataFrame:
     with _reader(source) as reader:
         run = reader.run(run_id)
         records = reader.ancestry(run_id, genome_id)
-    family, fparams = resolved_family(run.params["family"])
+    resolved = ResolvedRun.of(run)
+    family, fparams = resolved.family, resolved.family_params
     rows = []
     for depth, g in enumerate(records):
         row: dict[str, Any] = {

@@ -26,7 +26,8 @@ from evoplat.analysis import (
 from evoplat.cli import _swap
 from evoplat.cli._common import DbOption, cli_errors, fail, one_line, open_db, out
 from evoplat.errors import CorruptRecordError, GenomeFormatError, InputError
-from evoplat.families import decode_stored, resolved_family
+from evoplat.families import decode_stored
+from evoplat.jobs import ResolvedRun
 from evoplat.records import RunRecord
 from evoplat.store import TABLE_COLUMNS, SqlStore, StoreReader
 
@@ -159,7 +160,8 @@ def _raise_corrupt_genome(
     columns = TABLE_COLUMNS["genomes"]
     data_at, id_at = columns.index("data"), columns.index("genome_id")
     for run in runs:
-        family, fparams = resolved_family(run.params["family"])
+        resolved = ResolvedRun.of(run)
+        family, fparams = resolved.family, resolved.family_params
         for row in reader.rows("genomes", [run.id]):
             decode_stored(
                 family,

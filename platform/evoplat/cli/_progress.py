@@ -17,7 +17,7 @@ from rich.progress import (
 )
 
 from evoplat.cli._common import err
-from evoplat.families import load_family
+from evoplat.jobs import ResolvedRun
 from evoplat.records import GenerationRecord, RunRecord
 
 
@@ -113,7 +113,5 @@ def _name_of(tasks: dict[str, TaskID], task: TaskID) -> str:
 
 
 def _objective(run: RunRecord) -> tuple[str, str]:
-    objectives = run.params["algorithm"].get("objectives") or []
-    family = load_family(run.params["family"]["name"])
-    name = objectives[0] if objectives else family.objectives[0]
-    return name, family.metric(name).goal or "min"
+    resolved = ResolvedRun.of(run)
+    return resolved.primary, resolved.goal

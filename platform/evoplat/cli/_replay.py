@@ -9,7 +9,8 @@ from typing import Annotated
 import typer
 
 from evoplat.cli._common import DbOption, cli_errors, fail, open_db, out
-from evoplat.families import decode_stored, resolved_family
+from evoplat.families import decode_stored
+from evoplat.jobs import ResolvedRun
 from evoplat.records import GenomeRecord, RunRecord
 
 
@@ -65,7 +66,8 @@ def replay(
             record = reader.genomes(run.id, [genome_id])[0]
     finally:
         store.close()
-    family, fparams = resolved_family(run.params["family"])
+    resolved = ResolvedRun.of(run)
+    family, fparams = resolved.family, resolved.family_params
     genome = decode_stored(
         family, record.data, fparams, url=store.url, run_id=run.id, genome_id=record.genome_id
     )

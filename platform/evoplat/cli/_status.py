@@ -19,7 +19,8 @@ from evoplat.cli._common import (
     print_json,
 )
 from evoplat.driver import holder_is_dead
-from evoplat.families import decode_stored, load_family, resolved_family
+from evoplat.families import decode_stored
+from evoplat.jobs import ResolvedRun
 from evoplat.records import RunRecord
 
 
@@ -38,8 +39,7 @@ def effective_status(run: RunRecord, now: float | None = None) -> str:
 
 def primary(run: RunRecord) -> tuple[str, float | None]:
     """The run's first objective and its best value in the last recorded generation."""
-    objectives = run.params["algorithm"].get("objectives") or []
-    name = objectives[0] if objectives else load_family(run.params["family"]["name"]).objectives[0]
+    name = ResolvedRun.of(run).primary
     value = (run.summary or {}).get(f"best_{name}")
     return name, value
 
@@ -135,7 +135,8 @@ def show(
         now = store.clock()
     finally:
         store.close()
-    family, fparams = resolved_family(run.params["family"])
+    resolved = ResolvedRun.of(run)
+    family, fparams = resolved.family, resolved.family_params
     info = run_json(run, now)
     info["params"] = run.params
     info["summary"] = run.summary

@@ -22,10 +22,10 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-from evoplat.algorithms import load_algorithm
+from evoplat.driver._claims import dead_holders, resume_states
 from evoplat.driver._heartbeat import Heartbeat
-from evoplat.driver._owner import Owner, holder_is_dead
-from evoplat.driver._resolved import ResolvedRun
+from evoplat.driver._owner import Owner
+from evoplat.driver._planning import PlanState, generation_seconds
 from evoplat.driver._retry import next_step
 from evoplat.driver._summary import Progress, Silent, WorkSummary
 from evoplat.errors import EvoplatError, LeaseLostError
@@ -34,7 +34,6 @@ from evoplat.execution import (
     EvaluationResult,
     Executor,
     GenomeFailure,
-    Plan,
     Probe,
     RunProgram,
     RunState,
@@ -45,9 +44,8 @@ from evoplat.execution import (
     generations_for,
     make_plan,
 )
-from evoplat.families import decode_stored
-from evoplat.jobs import EXECUTION_PARAMS, ExecutionSettings
-from evoplat.records import Checkpoint, FailureRecord, GenerationRecord, RunRecord
+from evoplat.jobs import EXECUTION_PARAMS, ExecutionSettings, ResolvedRun
+from evoplat.records import FailureRecord, GenerationRecord, RunRecord
 from evoplat.store import Store
 
 log = logging.getLogger(__name__)
@@ -74,15 +72,6 @@ class _Active:
     @property
     def execution(self) -> ExecutionSettings:
         return self.resolved.execution
-
-
-@dataclass
-class _PlanState:
-    plan: Plan
-    generations_per_task: int
-    family: str
-    params: dict[str, Any]
-    task_seconds: float
 
 
 DEFAULT_EXECUTION: dict[str, Any] = {spec.name: spec.default for spec in EXECUTION_PARAMS}
@@ -128,7 +117,7 @@ class Driver:
         self.progress: Progress = progress or Silent()
         self._stop = threading.Event()
         self._active: dict[int, _Active] = {}
-        self._plans: dict[tuple[Any, ...], _PlanState] = {}
+        self._plans: dict[tuple[Any, ...], PlanState] = {}
         self._tickets: list[Ticket] = []
 
     def stop(self) -> None:
@@ -223,14 +212,6 @@ class Driver:
         statuses: Sequence[str],
         expired: bool,
     ) -> int:
-        running = self.store.runs(experiment_id, statuses=["running"])
-        dead = sorted(
-            {
-                r.lease_owner
-                for r in running
-                if r.lease_owner and r.lease_owner != self.owner and holder_is_dead(r.lease_owner)
-            }
-        )
         runs = self.store.claim_runs(
             self.owner,
             limit=room,
@@ -238,24 +219,13 @@ class Driver:
             statuses=statuses,
             experiment_id=experiment_id,
             expired=expired,
-            takeover=dead,
+            takeover=dead_holders(self.store, self.owner, experiment_id),
         )
         if not runs:
             return 0
-        try:
-            resolved = [ResolvedRun.of(run, self._execution_of(run.experiment_id)) for run in runs]
-            states = [self._run_state(r) for r in resolved]
-        except BaseException:
-            # E.g. a corrupt checkpoint genome: refuse before anything is worked, and leave
-            # these runs exactly as they were.
-            for run in runs:
-                try:
-                    self.store.undo_claim(self.owner, run)
-                except EvoplatError as exc:
-                    log.warning("could not give back run %s: %s", run.id, exc)
-            raise
+        claimed = resume_states(self.store, self.owner, runs, self._execution_of)
         self.progress.claimed(runs)
-        for r, state in zip(resolved, states, strict=True):
+        for r, state in claimed:
             self._active[r.run.id] = _Active(r, state)
         return len(runs)
 
@@ -266,24 +236,6 @@ class Driver:
                 spec.get("execution"), self.execution_overrides
             )
         return self._experiment_execution[experiment_id]
-
-    def _run_state(self, resolved: ResolvedRun) -> RunState:
-        setup, run_id = resolved.setup, resolved.run.id
-        cp = self.store.checkpoint(run_id)
-        if cp is None:
-            return RunState(setup, None)
-        needed = load_algorithm(setup.algorithm).required_members(cp.state)
-        members = tuple(self.store.genomes(run_id, needed))
-        for member in members:  # a genome that cannot be decoded stops the resume here
-            decode_stored(
-                resolved.family,
-                member.data,
-                resolved.family_params,
-                url=self.store.url,
-                run_id=run_id,
-                genome_id=member.genome_id,
-            )
-        return RunState(setup, Checkpoint(run_id, cp.generation, cp.state, members))
 
     # -- scheduling --------------------------------------------------------------------------
 
@@ -309,7 +261,7 @@ class Driver:
                 for active in group:
                     self._submit_generation(active, state, summary)
 
-    def _plan(self, key: tuple[Any, ...], group: list[_Active]) -> _PlanState | None:
+    def _plan(self, key: tuple[Any, ...], group: list[_Active]) -> PlanState | None:
         if key in self._plans:
             return self._plans[key]
         first = group[0].resolved
@@ -319,19 +271,12 @@ class Driver:
         if requested == "segment":
             seconds = 0.0
         else:
-            ticket = Ticket(Probe(setup.family, fparams, population), stop=self._stop.is_set)
-            self.executor.submit(ticket)
-            while not self.executor.wait([ticket], timeout=1.0):
-                if self._stop.is_set():
-                    self.executor.cancel([ticket])
-                    return None
-            try:
-                seconds = float(self.executor.result(ticket))
-            except TaskFailed as exc:
-                log.warning(
-                    "measuring evaluation cost failed (%s); using per-generation tasks", exc.error
-                )
-                seconds = math.inf
+            measured = generation_seconds(
+                self.executor, Probe(setup.family, fparams, population), self._stop
+            )
+            if measured is None:
+                return None
+            seconds = measured
         runs_in_key = sum(1 for a in self._active.values() if a.key == key)
         plan = make_plan(
             requested=requested,
@@ -342,7 +287,7 @@ class Driver:
             task_seconds=execution.task_seconds,
         )
         self.progress.planned(f"{setup.family}: {plan.describe()} on {self.executor.description}")
-        state = _PlanState(
+        state = PlanState(
             plan, plan.generations_per_task, setup.family, fparams, execution.task_seconds
         )
         self._plans[key] = state
@@ -366,7 +311,7 @@ class Driver:
         )
         self._tickets.append(self.executor.submit(ticket))
 
-    def _submit_generation(self, active: _Active, state: _PlanState, summary: WorkSummary) -> None:
+    def _submit_generation(self, active: _Active, state: PlanState, summary: WorkSummary) -> None:
         if active.program is None:
             active.program = RunProgram.build(active.state)
         program = active.program

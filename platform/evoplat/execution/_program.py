@@ -21,7 +21,6 @@ from evoplat.records import (
     GenerationRecord,
     GenomeRecord,
     RunSetup,
-    dumps_numbers,
     genome_record,
 )
 
@@ -76,7 +75,7 @@ class RunProgram:
             )
             program = cls(setup, family, fparams, algorithm)
         else:
-            members = [_individual(family, fparams, m) for m in cp.members]
+            members = [Individual.stored(m, family.decode(m.data, fparams)) for m in cp.members]
             algorithm = algorithm_cls.restore(family, fparams, aparams, cp.state, members)
             program = cls(setup, family, fparams, algorithm)
             program._members = {m.genome_id: m for m in cp.members}
@@ -132,19 +131,7 @@ class RunProgram:
             for f in failures
         )
         outcome = self._algorithm.tell(metrics)
-        rows = tuple(
-            (
-                ind.genome_id,
-                ind.local_id,
-                ind.parent_id,
-                ind.lineage_id,
-                ind.birth_generation,
-                ind.operator,
-                blob,
-                dumps_numbers(ind.metrics or {}),
-            )
-            for ind, blob in zip(outcome.new, data, strict=True)
-        )
+        rows = tuple(ind.row(blob) for ind, blob in zip(outcome.new, data, strict=True))
         state = self._algorithm.state()
         keep = self._algorithm.required_members(state)
         new = {row[0]: row for row in rows}
@@ -177,16 +164,3 @@ class RunProgram:
         members = tuple(self._members[g] for g in self._algorithm.required_members(state))
         cp = Checkpoint(self.setup.run_id, self._last_generation, state, members)
         return RunState(self.setup, cp)
-
-
-def _individual(family: Family[Any], params: dict[str, Any], record: GenomeRecord) -> Individual:
-    return Individual(
-        genome_id=record.genome_id,
-        local_id=record.local_id,
-        parent_id=record.parent_id,
-        lineage_id=record.lineage_id,
-        birth_generation=record.birth_generation,
-        operator=record.operator,
-        genome=family.decode(record.data, params),
-        metrics=dict(record.metrics),
-    )

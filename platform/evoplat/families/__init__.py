@@ -20,7 +20,6 @@ from evoplat.families._registry import (
     ENTRY_POINT_GROUP,
     available_families,
     load_family,
-    resolved_family,
 )
 from evoplat.families._stored import decode_stored
 
@@ -43,5 +42,4 @@ __all__ = [
     "evaluate",
     "load_family",
     "resolve_params",
-    "resolved_family",
 ]

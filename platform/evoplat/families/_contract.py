@@ -152,6 +152,10 @@ class Family(ABC, Generic[G]):
     """Whether a genome's metrics may be remembered and reused (evaluation is deterministic and
     depends only on the genome and the evaluation parameters)."""
 
+    scaffolded: ClassVar[bool] = False
+    """Whether the fitness is scaffolded: :meth:`scaffolding` gives a :class:`Scaffolding`
+    (the ``scaffolding-lineages`` algorithm accepts only such a family)."""
+
     evaluation_params: ClassVar[tuple[str, ...] | None] = None
     """The parameters that change evaluation results (``None``: all of them). Runs whose
     evaluation parameters agree may share one evaluation batch."""
@@ -231,7 +235,8 @@ class Family(ABC, Generic[G]):
 
     def scaffolding(self, params: Params) -> Scaffolding | None:
         """How this family's fitness is scaffolded, for the ``scaffolding-lineages``
-        algorithm; ``None`` (the default): it is not."""
+        algorithm; ``None`` (the default): it is not. A family that gives one sets
+        :attr:`scaffolded`."""
         return None
 
     def replay_page(self, genome: G, params: Params, title: str) -> str | None:

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import functools
 import importlib
-from collections.abc import Mapping
 from importlib.metadata import EntryPoint, entry_points
 from typing import Any
 
@@ -61,15 +60,3 @@ def load_family(name: str) -> Family[Any]:
     if not isinstance(obj, Family):
         raise NotFoundError(f'family "{name}": {found.value} is not an evoplat Family')
     return obj
-
-
-def resolved_family(table: Mapping[str, Any]) -> tuple[Family[Any], dict[str, Any]]:
-    """The family of a stored ``[family]`` table (its ``name`` and its values) and the table's
-    resolved parameters.
-
-    Raises:
-        NotFoundError: no installed family has that name.
-        ParamError: a value the family refuses.
-    """
-    family = load_family(str(table["name"]))
-    return family, family.resolve({k: v for k, v in table.items() if k != "name"})

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from evoplat.jobs._expand import derive_seed, expand, grid_points, resolve_point
 from evoplat.jobs._overrides import apply_overrides, parse_value
+from evoplat.jobs._resolved import ResolvedRun
 from evoplat.jobs._spec import (
     EXECUTION_PARAMS,
     EXPERIMENT_PARAMS,
@@ -27,6 +28,7 @@ __all__ = [
     "MAX_RUNS",
     "ExecutionSettings",
     "JobSpec",
+    "ResolvedRun",
     "apply_overrides",
     "derive_seed",
     "expand",

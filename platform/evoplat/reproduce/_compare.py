@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from evoplat.families import load_family
+from evoplat.jobs import ResolvedRun
 from evoplat.reproduce._files import BestLog, LoggedGenome
 from evoplat.reproduce._translate import dialect_of
 from evoplat.store import Store
@@ -53,12 +53,9 @@ class _Replay:
     def __init__(self, store: Store, run_id: int):
         self.store, self.run_id = store, run_id
         run = store.run(run_id)
-        name = run.params["family"]["name"]
-        self.family = load_family(name)
-        self.dialect = dialect_of(name)
-        self.fparams = self.family.resolve(
-            {k: v for k, v in run.params["family"].items() if k != "name"}
-        )
+        resolved = ResolvedRun.of(run)
+        self.family, self.fparams = resolved.family, resolved.family_params
+        self.dialect = dialect_of(resolved.setup.family)
 
     def logged(self, generation: int, genome_ids: list[int]) -> tuple[LoggedGenome, ...]:
         by_id = {g.genome_id: g for g in self.store.genomes(self.run_id, genome_ids)}

@@ -141,6 +141,9 @@ class SnapshotReader(StoreReader):
             yield tuple(row)
 
     def _members_of_run(self, table: str, run_id: int) -> Iterator[tuple[object, ...]]:
+        # The same rows as the ``population`` and ``fronts`` views (test_store checks that
+        # they agree), expanded here because the views' correlated json_each is slower:
+        # 641,600 members took 2.9 s through the SQLite view and 1.6 s here.
         c = tables.generations.c
         query = (
             select(c.generation, c.population, c.front)

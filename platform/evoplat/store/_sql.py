@@ -303,7 +303,7 @@ class SqlStore(Store):
                             "point": dumps(r.point),
                             "status": "queued",
                             "generation": None,
-                            "generations": r.params["experiment"]["generations"],
+                            "generations": r.generations,
                             "created_at": now,
                         }
                         for r in experiment.runs

@@ -179,6 +179,7 @@ class AssemblyFamily(Family[Controller]):
     )
     objectives: ClassVar[tuple[str, ...]] = ("f_p",)
     cacheable: ClassVar[bool] = True
+    scaffolded: ClassVar[bool] = True
     evaluation_params: ClassVar[tuple[str, ...] | None] = (
         "sensor_input",
         *(spec.name for spec in _SIMULATOR_PARAMS),

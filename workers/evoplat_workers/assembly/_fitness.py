@@ -18,6 +18,7 @@ __all__ = [
     "coherence",
     "fuel_left",
     "positioning",
+    "robot_sum",
     "speed_gate",
 ]
 
@@ -59,3 +60,12 @@ def fuel_left(used: np.ndarray, form: str) -> np.ndarray:
     """Each robot's F_F term: ``"code"`` 2 - 2 used / budget, ``"text"`` 1 - used / budget."""
     out: np.ndarray = 2.0 - 2.0 * used / FUEL_BUDGET if form == "code" else 1.0 - used / FUEL_BUDGET
     return out
+
+
+def robot_sum(values: np.ndarray) -> np.ndarray:
+    """Sum over the robots (the last axis of a (worlds, robots) array), left to right,
+    whatever the batch (numpy may reorder a reduction, and results must not depend on it)."""
+    total = values[:, 0].copy()
+    for r in range(1, values.shape[1]):
+        total = total + values[:, r]
+    return total

@@ -34,30 +34,7 @@ Choices this module makes where the spec is silent:
   -x axis, which points towards the parts (+y in the world) at the start.
 - The collision gate applies to both forms of F_P.
 
-[code]/[text] options (``SimOptions``; [code] is the default of each):
-- ``positioning_error``: "squared" E_p = sum_k |L_k(1) - L_k(2)|^2 [code] (E_p(0) = 375) |
-  "distance" plain distances [text].
-- ``light_output``: "code" ln(l/l0) + 1 with 1/d^2 replaced by 1/0.2 when d^2 <= 0.2 |
-  "text" ln(l/l0) with 1/d^2 saturated at 1/R^2 when d <= R = 0.2.
-- ``tanh_sensors``: False, sensors fed raw to the CTRNN [code] | True, tanh of them [text].
-- ``thruster_direction``: "start-position", the body-frame direction normalise(0, y, z - 0.25)
-  of the robot's start position [code] | "body-axis", the body -x axis [text].
-- ``adhesion_test``: "aabb" bounding-box overlap (getAABB), which fires before contact [code] |
-  "contact" a contact point in the previous step [text].
-- ``tether_sensor_holds``: True, the tension sensor keeps its last value while the tether is off
-  [code] | False, it reads 0 [text-like alternative; the spec marks only the [code] behaviour].
-- ``sensor_spheres``: True, robots see each other's sensor spheres (within centre distance 2.0)
-  [code] | False, only the robot bodies.
-- ``f_p_form``: "final" max(0, 375 - E_p(final)) [code] | "best" E_p(0) - min_t E_p(t) [text].
-- ``f_l_form``: "code" sum_robots mean_t max(L + 2, 0) | "text" sum_robots mean_t L.
-- ``f_x_form``: "code" sum_robots mean_t (1 - depth) | "text" sum_robots mean_t depth.
-- ``f_f_form``: "code" sum_robots (2 - 2 used/10) | "text" sum_robots (1 - used/10).
-Notes (no option): the proximity angles. The spec's theta formula lies in [-0.5, 0.5]; evoplat
-adds 0.5 so that it lies in [0, 1] with the default 0.5: theta = asin(u_z) / pi + 0.5. The spec's
-phi = (atan(y / x) + pi) / (2 pi) would lie in [0.25, 0.75] and read opposite directions alike;
-evoplat uses atan2(y, x), so that phi covers [0, 1] (default 0.5) as "scaled to [0, 1]" says.
-Not [code]/[text] but options too: ``steps`` (1040), ``dt`` (0.05), ``substeps`` (2), ``ccd``
-(continuous collision detection for the robots, on).
+The [code]/[text] options and where the spec is silent on the proximity angles: ``_options``.
 """
 
 from __future__ import annotations
@@ -81,6 +58,7 @@ from evoplat_workers.assembly._fitness import (
     coherence,
     fuel_left,
     positioning,
+    robot_sum,
     speed_gate,
 )
 from evoplat_workers.assembly._options import SimOptions
@@ -512,8 +490,8 @@ def _record_step(trace: dict[str, list[Any]], worlds: _Worlds, act: _Actuation, 
     trace.setdefault("welded", []).append(worlds.welded[0].copy())
     trace.setdefault("fuel_used", []).append(worlds.used[0].copy())
     trace.setdefault("v_max_t", []).append(worlds.v_max[0])
-    trace.setdefault("f_l_t", []).append(_robot_sum(worlds.light_sum / (t + 1))[0])
-    trace.setdefault("f_x_t", []).append(_robot_sum(worlds.prox_sum / (t + 1))[0])
+    trace.setdefault("f_l_t", []).append(robot_sum(worlds.light_sum / (t + 1))[0])
+    trace.setdefault("f_x_t", []).append(robot_sum(worlds.prox_sum / (t + 1))[0])
 
 
 def _components(worlds: _Worlds, options: SimOptions) -> dict[str, np.ndarray]:
@@ -524,23 +502,15 @@ def _components(worlds: _Worlds, options: SimOptions) -> dict[str, np.ndarray]:
     return {
         "f_p": np.where(speed_gate(v), ungated, 0.0),
         "f_p_ungated": ungated,
-        "f_l": _robot_sum(worlds.light_sum / steps),
-        "f_x": _robot_sum(worlds.prox_sum / steps),
+        "f_l": robot_sum(worlds.light_sum / steps),
+        "f_x": robot_sum(worlds.prox_sum / steps),
         "f_a": worlds.ever.sum(axis=1).astype(np.float64),
-        "f_f": _robot_sum(fuel_left(worlds.used, options.f_f_form)),
+        "f_f": robot_sum(fuel_left(worlds.used, options.f_f_form)),
         "f_c": coherence(v),
         "v_max": v,
         "ep_final": ep[:, -1].copy(),
         "ep_min": ep.min(axis=1),
     }
-
-
-def _robot_sum(values: np.ndarray) -> np.ndarray:
-    """Sum over robots, left to right, whatever the batch (numpy may reorder a reduction)."""
-    total = values[:, 0].copy()
-    for r in range(1, ROBOTS):
-        total = total + values[:, r]
-    return total
 
 
 def _record(trace: dict[str, list[Any]], pos: np.ndarray, orn: np.ndarray, ep: float) -> None:
