@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Sized
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
@@ -23,12 +24,53 @@ from evoplat.driver import Driver, submit
 from evoplat.execution import InlineExecutor
 from evoplat.jobs import apply_overrides, validate_document
 from evoplat.reproduce import (
+    Difference,
     compare_run,
     job_document,
     logs_for_replay,
     read_best_log,
     read_ini,
 )
+
+_SeedOption = Annotated[
+    int | None,
+    typer.Option(
+        "--seed",
+        help="The run seed (default: from the log or the file name).",
+        show_default=False,
+    ),
+]
+
+_SetOption = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--set",
+        help="Override a key of the replay job, e.g. family.dt=0.05.",
+        show_default=False,
+    ),
+]
+
+_FrontsOption = Annotated[
+    Path | None,
+    typer.Option(
+        "--fronts",
+        help="Folder or tar archive (e.g. paretoFronts.tgz) with the server's "
+        "paretoFront_gen<G>.log files (default: the log's folder, else a paretoFronts.tgz "
+        "beside the log, if there are any); their fronts are compared member by member.",
+        show_default=False,
+    ),
+]
+
+_PopulationsOption = Annotated[
+    Path | None,
+    typer.Option(
+        "--populations",
+        help="Folder or tar archive with the server's population[<seed>]_gen<G>.log files "
+        "(default: the log's folder, if it has any); their sorted populations are compared "
+        "member by member.",
+        show_default=False,
+    ),
+]
 
 
 @cli_errors
@@ -40,42 +82,10 @@ def reproduce(
         Path, typer.Argument(metavar="EVS.INI", help="The original server's configuration.")
     ],
     db: DbOption = None,
-    seed: Annotated[
-        int | None,
-        typer.Option(
-            "--seed",
-            help="The run seed (default: from the log or the file name).",
-            show_default=False,
-        ),
-    ] = None,
-    set_: Annotated[
-        list[str] | None,
-        typer.Option(
-            "--set",
-            help="Override a key of the replay job, e.g. family.dt=0.05.",
-            show_default=False,
-        ),
-    ] = None,
-    fronts: Annotated[
-        Path | None,
-        typer.Option(
-            "--fronts",
-            help="Folder or tar archive (e.g. paretoFronts.tgz) with the server's "
-            "paretoFront_gen<G>.log files (default: the log's folder, else a paretoFronts.tgz "
-            "beside the log, if there are any); their fronts are compared member by member.",
-            show_default=False,
-        ),
-    ] = None,
-    populations: Annotated[
-        Path | None,
-        typer.Option(
-            "--populations",
-            help="Folder or tar archive with the server's population[<seed>]_gen<G>.log files "
-            "(default: the log's folder, if it has any); their sorted populations are compared "
-            "member by member.",
-            show_default=False,
-        ),
-    ] = None,
+    seed: _SeedOption = None,
+    set_: _SetOption = None,
+    fronts: _FrontsOption = None,
+    populations: _PopulationsOption = None,
     name: NameOption = None,
     json_: JsonOption = False,
     quiet: QuietOption = False,
@@ -112,26 +122,10 @@ def reproduce(
     if population_logs:
         front_note += f" and {len(population_logs)} logged populations"
     if json_:
-        print_json(
-            {
-                "experiment": experiment.name,
-                "run_id": run.id,
-                "generations_compared": generations,
-                "fronts_compared": len(front_logs),
-                "populations_compared": len(population_logs),
-                "match": difference is None,
-                "first_difference": None
-                if difference is None
-                else {
-                    "generation": difference.generation,
-                    "what": difference.what,
-                    "original": [g.__dict__ for g in difference.original],
-                    "replay": [g.__dict__ for g in difference.replay],
-                    "member": difference.member,
-                    "members": list(difference.members) if difference.members else None,
-                },
-            }
+        report = _report(
+            experiment.name, run.id, generations, front_logs, population_logs, difference
         )
+        print_json(report)
     elif difference is None:
         out.print(
             f"reproduced: all {generations} logged generations match (best individual's score, "
@@ -143,3 +137,32 @@ def reproduce(
         out.print(difference.describe(), markup=False)
     if difference is not None:
         raise typer.Exit(1)
+
+
+def _report(
+    experiment: str,
+    run_id: int,
+    generations: int,
+    front_logs: Sized,
+    population_logs: Sized,
+    difference: Difference | None,
+) -> dict[str, Any]:
+    """The outcome as ``--json`` prints it."""
+    return {
+        "experiment": experiment,
+        "run_id": run_id,
+        "generations_compared": generations,
+        "fronts_compared": len(front_logs),
+        "populations_compared": len(population_logs),
+        "match": difference is None,
+        "first_difference": None
+        if difference is None
+        else {
+            "generation": difference.generation,
+            "what": difference.what,
+            "original": [g.__dict__ for g in difference.original],
+            "replay": [g.__dict__ for g in difference.replay],
+            "member": difference.member,
+            "members": list(difference.members) if difference.members else None,
+        },
+    }

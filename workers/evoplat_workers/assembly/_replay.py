@@ -261,12 +261,16 @@ def _frame_traces(data: ReplayData, f: int) -> list[dict[str, Any]]:
 
 def replay_figures(data: ReplayData, title: str) -> tuple[Any, Any]:
     """The 3-D animation and the components over time (two plotly figures)."""
-    import plotly.graph_objects as go
-    from plotly.subplots import make_subplots
+    return _scene_figure(data, title), _components_figure(data)
 
+
+def _scene_figure(data: ReplayData, title: str) -> Any:
+    """The parts, lights, robots, tethers and welds, one animation frame per recorded step."""
+    import plotly.graph_objects as go
+
+    fig = go.Figure()
     first = _frame_traces(data, 0)
     _, triangles = _cylinder_mesh(data.part_position[0, 0], data.part_rotation[0, 0])
-    fig = go.Figure()
     for p in range(2):
         fig.add_trace(
             go.Mesh3d(
@@ -338,6 +342,12 @@ def replay_figures(data: ReplayData, title: str) -> tuple[Any, Any]:
                 tr.pop("marker", None)
         frames.append(go.Frame(data=traces, name=str(state), traces=list(range(len(traces)))))
     fig.frames = frames
+    _scene_layout(fig, data, title)
+    return fig
+
+
+def _scene_layout(fig: Any, data: ReplayData, title: str) -> None:
+    """Axes in the world's proportions, a fixed camera, play and pause, a time slider."""
     spans = np.ptp(data.bounds, axis=1)
     play = {"frame": {"duration": 60, "redraw": True}, "fromcurrent": True, "mode": "immediate"}
     still = {"frame": {"duration": 0, "redraw": True}, "mode": "immediate"}
@@ -392,6 +402,12 @@ def replay_figures(data: ReplayData, title: str) -> tuple[Any, Any]:
         ],
     )
 
+
+def _components_figure(data: ReplayData) -> Any:
+    """E_p, and the fitness components the run would have if it ended at each step."""
+    import plotly.graph_objects as go
+    from plotly.subplots import make_subplots
+
     lines = make_subplots(
         rows=2,
         cols=1,
@@ -407,7 +423,7 @@ def replay_figures(data: ReplayData, title: str) -> tuple[Any, Any]:
         lines.add_trace(go.Scatter(x=after, y=values, name=name, mode="lines"), row=2, col=1)
     lines.update_xaxes(title_text="time (s)", row=2, col=1)
     lines.update_layout(height=720, title="E_p and fitness components over time")
-    return fig, lines
+    return lines
 
 
 def replay_page(controller: Controller, options: SimOptions, title: str, every: int = EVERY) -> str:
