@@ -137,6 +137,28 @@ class StoreReader(ABC):
         for row in self.rows("generations", run_ids):
             yield cast(GenerationRow, row)
 
+    @abstractmethod
+    def sampled_generation_rows(
+        self, run_ids: Sequence[int], every: int
+    ) -> Iterator[GenerationRow]:
+        """:meth:`generation_rows` of every ``every``-th generation (0, every, 2 every, ...)
+        and of each run's last recorded one, chosen by the database (reports of big sweeps
+        read a few hundred generations per run, not all of them)."""
+
+    @abstractmethod
+    def members(self, run_id: int, generation: int) -> tuple[list[int], list[int], int]:
+        """One generation's population and Pareto front (genome ids, in their orders) and
+        its best genome's id; raises NotFoundError if the run has not recorded it."""
+
+    @abstractmethod
+    def genome_count(self, run_ids: Sequence[int]) -> int:
+        """How many genomes these runs have recorded (counted by the database)."""
+
+    @abstractmethod
+    def last_fronts(self, run_ids: Sequence[int]) -> dict[int, tuple[int, list[int]]]:
+        """Each run's last recorded generation and its Pareto front (genome ids), by run id;
+        runs with no generation yet are left out."""
+
     def population_rows(self, run_ids: Sequence[int]) -> Iterator[PopulationRow]:
         """:meth:`rows` of ``population``, typed."""
         for row in self.rows("population", run_ids):

@@ -120,6 +120,61 @@ class SnapshotReader(StoreReader):
         for run_id in run_ids:
             yield from self._rows_of_run(table, run_id)
 
+    def sampled_generation_rows(
+        self, run_ids: Sequence[int], every: int
+    ) -> Iterator[GenerationRow]:
+        g, r = tables.generations.c, tables.runs.c
+        columns = [g[name] for name in TABLE_COLUMNS["generations"]]
+        for run_id in run_ids:
+            query = (
+                select(*columns)
+                .join_from(tables.generations, tables.runs, r.id == g.run_id)
+                .where(
+                    g.run_id == run_id,
+                    (g.generation % max(1, every) == 0) | (g.generation == r.generation),
+                )
+                .order_by(g.generation)
+            )
+            for row in self._conn.execution_options(yield_per=_ROW_BATCH).execute(query):
+                yield GenerationRow(*row)
+
+    def members(self, run_id: int, generation: int) -> tuple[list[int], list[int], int]:
+        g = tables.generations.c
+        row = None
+        if is_row_id(run_id) and is_row_id(generation):
+            query = select(g.population, g.front, g.best_genome_id).where(
+                g.run_id == run_id, g.generation == generation
+            )
+            row = self._conn.execute(query).first()
+        if row is None:
+            raise NotFoundError(f"run {run_id} has no generation {generation}")
+        population = [int(x) for x in loads(row.population)]
+        return population, [int(x) for x in loads(row.front)], int(row.best_genome_id)
+
+    def genome_count(self, run_ids: Sequence[int]) -> int:
+        ids = [i for i in run_ids if is_row_id(i)]
+        total = 0
+        for start in range(0, len(ids), 500):
+            query = select(func.count()).where(
+                tables.genomes.c.run_id.in_(ids[start : start + 500])
+            )
+            total += int(self._conn.execute(query).scalar_one())
+        return total
+
+    def last_fronts(self, run_ids: Sequence[int]) -> dict[int, tuple[int, list[int]]]:
+        g, r = tables.generations.c, tables.runs.c
+        out: dict[int, tuple[int, list[int]]] = {}
+        ids = [i for i in run_ids if is_row_id(i)]
+        for start in range(0, len(ids), 500):
+            query = (
+                select(g.run_id, g.generation, g.front)
+                .join_from(tables.generations, tables.runs, r.id == g.run_id)
+                .where(g.run_id.in_(ids[start : start + 500]), g.generation == r.generation)
+            )
+            for run_id, generation, front in self._conn.execute(query):
+                out[run_id] = (generation, [int(x) for x in loads(front)])
+        return out
+
     def _rows_of_run(self, table: TableName, run_id: int) -> Iterator[tuple[object, ...]]:
         if table in ("population", "fronts"):
             yield from self._members_of_run(table, run_id)

@@ -33,7 +33,7 @@ from evoplat.records import (
     dumps,
 )
 from evoplat.store import _tables as tables
-from evoplat.store._contract import Store, StoreReader, TableName
+from evoplat.store._contract import GenerationRow, Store, StoreReader, TableName
 from evoplat.store._database import Database
 from evoplat.store._generation_write import GenerationWriter
 from evoplat.store._leases import Leases
@@ -251,6 +251,27 @@ class SqlStore(Store):
     def rows(self, table: TableName, run_ids: Sequence[int]) -> Iterator[tuple[object, ...]]:
         with self.snapshot() as r:
             yield from r.rows(table, run_ids)
+
+    def sampled_generation_rows(
+        self, run_ids: Sequence[int], every: int
+    ) -> Iterator[GenerationRow]:
+        with self.snapshot() as r:
+            yield from r.sampled_generation_rows(run_ids, every)
+
+    @_retried
+    def members(self, run_id: int, generation: int) -> tuple[list[int], list[int], int]:
+        with self.snapshot() as r:
+            return r.members(run_id, generation)
+
+    @_retried
+    def genome_count(self, run_ids: Sequence[int]) -> int:
+        with self.snapshot() as r:
+            return r.genome_count(run_ids)
+
+    @_retried
+    def last_fronts(self, run_ids: Sequence[int]) -> dict[int, tuple[int, list[int]]]:
+        with self.snapshot() as r:
+            return r.last_fronts(run_ids)
 
     @_retried
     def genomes(self, run_id: int, genome_ids: Sequence[int]) -> list[GenomeRecord]:
