@@ -21,12 +21,14 @@ install: $(STAMP)
 # results are and how to look at them.
 demo: $(STAMP)
 	$(BIN)/evoplat run jobs/quickstart.toml
+	$(BIN)/evoplat report quickstart --out report-quickstart.html
 	@echo "(the evoplat command is in $(BIN): '. $(BIN)/activate' puts it on your PATH)"
 
 # The whole suite, slow end-to-end and crash tests included; Postgres must answer at
 # $(PG_URL) (it is started if it is installed here but stopped).
 test: $(STAMP)
 	@.ci/ensure-postgres
+	@.ci/ensure-browser
 	@$(BIN)/python -m pytest $(PYTEST_ARGS); code=$$?; \
 	  if [ $$code -eq 5 ]; then echo "pytest collected no tests"; exit 0; fi; \
 	  if [ $$code -gt 128 ]; then \

@@ -29,12 +29,12 @@ from pathlib import Path
 
 import pytest
 import sqlalchemy as sa
-from sample_jobs import TINY_JOB
 from typer.testing import CliRunner
 
 from evoplat.cli import app
 
 from conftest import ROOT, write_job
+from sample_jobs import TINY_JOB
 
 SOURCES = sorted(
     p
@@ -908,7 +908,7 @@ def test_the_commands_run_prints_are_safe_to_paste(
     assert done.returncode == 0, done.stderr
     lines = done.stdout.splitlines()
     pasted = [line.strip() for line in lines[lines.index("look at them:") + 1 :]]
-    assert [p.split()[0] for p in pasted] == ["evoplat", "evoplat", "evoplat", "python"], pasted
+    assert [p.split()[0] for p in pasted] == ["evoplat"] * 4 + ["python"], pasted
     for command in pasted:
         result = subprocess.run(
             ["bash", "-c", command], cwd=folder, capture_output=True, text=True, env=env,
@@ -917,6 +917,7 @@ def test_the_commands_run_prints_are_safe_to_paste(
         assert result.returncode == 0, (command, result.stderr)
     assert not list(folder.rglob("PWNED")) and not list(tmp_path.glob("PWNED"))
     assert list((folder / "results" / name).iterdir()), "the export is where it said"
+    assert len(list(folder.glob("report-*.html"))) == 1, "and so is the report"
 
 
 EVIL_MODULE = """

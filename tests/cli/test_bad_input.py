@@ -37,13 +37,13 @@ from typing import Any
 import pytest
 import sqlalchemy as sa
 from alembic import command
-from sample_jobs import TINY_JOB
 from typer.testing import CliRunner
 
 from evoplat.cli import app
 from evoplat.store._schema import alembic_config
 
 from conftest import ROOT, postgres_base_url, write_job
+from sample_jobs import TINY_JOB
 
 runner = CliRunner()
 

@@ -12,10 +12,10 @@ import time
 from pathlib import Path
 
 import pytest
-from sample_jobs import tiny_job
 from test_bad_input import Outcome, assert_one_error_line, cli, tree
 
 from conftest import write_job
+from sample_jobs import tiny_job
 
 JOB = tiny_job("limits")
 

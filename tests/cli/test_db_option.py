@@ -14,13 +14,13 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from sample_jobs import TINY_JOB
 
 import evoplat.analysis as ea
 from evoplat.errors import NotFoundError
 
 from conftest import write_job
 from console_script import assert_one_error_line, everything, run_all
+from sample_jobs import TINY_JOB
 
 pytestmark = pytest.mark.slow
 

@@ -30,11 +30,11 @@ from contextlib import closing
 from pathlib import Path
 
 import pytest
-from sample_jobs import tiny_job
 
 from evoplat.cli import _swap
 
 from conftest import write_job
+from sample_jobs import tiny_job
 
 pytestmark = pytest.mark.slow
 

@@ -2,13 +2,18 @@
 
 from __future__ import annotations
 
+import html
+import json
 import re
 from pathlib import Path
+from typing import Any
 
 import pytest
 from typer.testing import CliRunner
 
+from evoplat.analysis import genomes_frame, lineages_frame
 from evoplat.cli import app
+from evoplat.families import load_family
 
 from conftest import write_job
 
@@ -27,6 +32,25 @@ name = "assembly"
 name = "age-pareto"
 population = 4
 """
+
+SCAFFOLDING_JOB = """
+[experiment]
+name = "tiny-scaffolding"
+seed = 5
+generations = 3
+
+[family]
+name = "assembly"
+
+[algorithm]
+name = "scaffolding-lineages"
+population = 4
+new_lineage_every = 1
+turning = "smooth"
+"""
+
+METRICS = tuple(m.name for m in load_family("assembly").metrics)
+EQUAL = "The replay reproduces the recorded metrics exactly."
 
 ARROWBOT_JOB = """
 [experiment]
@@ -62,6 +86,40 @@ def assembly_db(tmp_path_factory: pytest.TempPathFactory) -> str:
     return db
 
 
+@pytest.fixture(scope="module")
+def scaffolding_db(tmp_path_factory: pytest.TempPathFactory) -> str:
+    """A database with one tiny scaffolding-lineages run (a new lineage every generation)."""
+    folder = tmp_path_factory.mktemp("replay-lineages")
+    db = str(folder / "runs.db")
+    job = write_job(folder, SCAFFOLDING_JOB)
+    code, _, err = cli(
+        "run", str(job), "--db", db, "--inline", "--quiet", "--set", "family.steps=20"
+    )
+    assert code == 0, err
+    return db
+
+
+def _metric_rows(text: str) -> dict[str, tuple[str, str, str]]:
+    """The recorded-vs-replayed table: metric -> (recorded, replayed, equal)."""
+    pattern = r"<tr><td>([^<]*)</td><td>([^<]*)</td><td>([^<]*)</td><td[^>]*>([^<]*)</td></tr>"
+    return {m: (old, new, same) for m, old, new, same in re.findall(pattern, text)}
+
+
+def _check_the_record(text: str, db: str, experiment: str, genome_id: int) -> None:
+    """The page shows the genome's recorded metrics, each equal to its replayed value, and
+    its controller's JSON form."""
+    genomes = genomes_frame(db, experiment)
+    row: dict[str, Any] = genomes[genomes["genome_id"] == genome_id].iloc[0].to_dict()
+    rows = _metric_rows(text)
+    assert list(rows) == list(METRICS)
+    for name, (old, new, same) in rows.items():
+        assert old == new == repr(float(row[name])) and same == "equal", name
+    assert EQUAL in text and "does not reproduce" not in text
+    genome = str(row["genome"])
+    assert html.escape(genome) in text  # the one-line JSON form, as evoplat evaluate reads it
+    assert json.loads(genome)["controller"]["tau"]
+
+
 def test_replay_writes_one_self_contained_page(assembly_db: str, tmp_path: Path) -> None:
     page = tmp_path / "replay.html"
     code, out, err = cli("replay", "3", "--out", str(page), "--db", assembly_db)
@@ -80,13 +138,42 @@ def test_replay_writes_one_self_contained_page(assembly_db: str, tmp_path: Path)
     assert '"name":"25"' not in text
     for trace in ("part 1", "part 2", "robots", "tether on", "tether off", "weld", "E_p"):
         assert trace in text
+    for light in ("red lights (colour 0)", "green lights (colour 1)", "blue lights (colour 2)"):
+        assert light in text
     assert "tiny-assembly: run 1, genome 3" in text
+    # The recorded metrics beside the replayed ones, all equal; the controller; no lineages.
+    _check_the_record(text, assembly_db, "tiny-assembly", 3)
+    assert "This run's algorithm keeps no lineages" in text
+    assert "alpha_0" not in text
     # Every fitness component is drawn over time (none is left to the final-values table).
     assert "Not drawn over time" not in text
     # Replaying again replaces the page.
     code, _, err = cli("replay", "3", "--run", "1", "--out", str(page), "--db", assembly_db)
     assert code == 0, err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["replay.html"]
+
+
+def test_replay_shows_the_lineage_coefficients(scaffolding_db: str, tmp_path: Path) -> None:
+    lineages = lineages_frame(scaffolding_db, "tiny-scaffolding")
+    genomes = genomes_frame(scaffolding_db, "tiny-scaffolding", decode=False)
+    assert len(lineages) > 1  # a new lineage every generation
+    # The newest genome of the newest lineage that has genomes.
+    genome = genomes[genomes["lineage_id"] == genomes["lineage_id"].max()].iloc[-1]
+    lineage = lineages[lineages["lineage_id"] == genome["lineage_id"]].iloc[0]
+    page = tmp_path / "lineage.html"
+    genome_id = int(genome["genome_id"])
+    code, _, err = cli("replay", str(genome_id), "--out", str(page), "--db", scaffolding_db)
+    assert code == 0, err
+    text = page.read_text(encoding="utf-8")
+    _check_the_record(text, scaffolding_db, "tiny-scaffolding", genome_id)
+    assert f"lineage {int(lineage['lineage_id'])} (born in generation" in text
+    alpha = re.findall(r"<tr><td>(alpha_\d)</td><td>(\w+)</td><td>([^<]*)</td></tr>", text)
+    weighs = ("f_l", "f_x", "f_a", "f_f", "f_c")
+    assert alpha == [
+        (f"alpha_{i}", name, repr(float(lineage[f"coefficient_{i}"])))
+        for i, name in enumerate(weighs)
+    ]
+    assert "keeps no lineages" not in text
 
 
 def test_replay_without_out_writes_beside(

@@ -27,13 +27,13 @@ from pathlib import Path
 
 import pytest
 import sqlalchemy as sa
-from sample_jobs import tiny_job
 
 from evoplat.errors import StoreError
 from evoplat.store import open_store
 
 from conftest import write_job
 from console_script import Outcome, assert_one_error_line, everything, run_all
+from sample_jobs import tiny_job
 
 JOB = tiny_job()
 

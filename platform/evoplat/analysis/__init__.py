@@ -1,5 +1,5 @@
 """Query run databases: pandas DataFrames of runs, generations, genomes, fronts and ancestry,
-and plotly figures drawn from them.
+the numbers per condition (grid point) behind the report, and plotly figures drawn from them.
 
 Example::
 
@@ -7,17 +7,34 @@ Example::
     runs = ea.runs_frame("evoplat.db", "quickstart")
     gens = ea.generations_frame("evoplat.db", "quickstart")
     ea.plot_curves(ea.curves(gens, runs, metric="best_error")).show()
+    ea.comparisons(gens, runs, metric="best_error", at=[100, 200])
 
 The ``*_table`` functions and :func:`selected_runs` build the same frames from an open
-:class:`~evoplat.store.StoreReader` (one snapshot), part by part: ``evoplat export`` uses them.
+:class:`~evoplat.store.StoreReader` (one snapshot), part by part: ``evoplat export`` and
+``evoplat report`` use them.
 """
 
 from __future__ import annotations
 
-from evoplat.analysis._figures import curves, plot_curves
+from evoplat.analysis._conditions import (
+    By,
+    comparisons,
+    condition_labels,
+    curves,
+    default_generations,
+    final_values,
+    grid_summary,
+    numeric_columns,
+    sweep_values,
+    swept_keys,
+    values_at,
+)
+from evoplat.analysis._figures import colour, plot_curves, plot_fronts, plot_sweep
 from evoplat.analysis._frames import (
     ancestry_frame,
     failures_frame,
+    final_fronts_frame,
+    final_fronts_table,
     flatten,
     fronts_frame,
     generations_frame,
@@ -31,22 +48,50 @@ from evoplat.analysis._frames import (
     runs_table,
     selected_runs,
 )
+from evoplat.analysis._report_data import BestGenome, ReportData, read_report
+from evoplat.analysis._report_page import report_html, report_sections
+from evoplat.analysis._stats import CONFIDENCE, Comparison, Interval, holm, mean_interval
 
 __all__ = [
+    "CONFIDENCE",
+    "BestGenome",
+    "By",
+    "Comparison",
+    "Interval",
+    "ReportData",
     "ancestry_frame",
+    "colour",
+    "comparisons",
+    "condition_labels",
     "curves",
+    "default_generations",
     "failures_frame",
+    "final_fronts_frame",
+    "final_fronts_table",
+    "final_values",
     "flatten",
     "fronts_frame",
     "generations_frame",
     "generations_table",
     "genomes_frame",
     "genomes_table",
+    "grid_summary",
+    "holm",
     "lineages_frame",
     "lineages_table",
+    "mean_interval",
+    "numeric_columns",
     "plot_curves",
+    "plot_fronts",
+    "plot_sweep",
     "population_frame",
+    "read_report",
+    "report_html",
+    "report_sections",
     "runs_frame",
     "runs_table",
     "selected_runs",
+    "sweep_values",
+    "swept_keys",
+    "values_at",
 ]

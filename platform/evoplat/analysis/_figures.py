@@ -1,68 +1,153 @@
-"""Plotly figures from the frames: first gather the numbers (``*_curves``), then draw them."""
+"""Plotly figures drawn from the numbers of :mod:`._conditions` (gather first, then draw).
+
+Every condition keeps one colour in every figure of a page (its place in the sorted list of
+conditions), and its line and band share it and one legend group, so that hiding a condition
+in the legend hides its band too.
+"""
 
 from __future__ import annotations
 
-import math
+from collections.abc import Sequence
 
 import pandas as pd
 import plotly.graph_objects as go
+from plotly.colors import qualitative
+
+PALETTE: tuple[str, ...] = tuple(qualitative.Plotly) + tuple(qualitative.D3[1::2])
+"""The conditions' colours, in order."""
 
 
-def curves(
-    generations: pd.DataFrame,
-    runs: pd.DataFrame,
+def colour(index: int) -> str:
+    """The colour of the ``index``-th condition (cycling after :data:`PALETTE`)."""
+    return PALETTE[index % len(PALETTE)]
+
+
+def _translucent(hex_colour: str, alpha: float = 0.2) -> str:
+    r, g, b = (int(hex_colour[i : i + 2], 16) for i in (1, 3, 5))
+    return f"rgba({r},{g},{b},{alpha})"
+
+
+def _colours(groups: Sequence[str], order: Sequence[str] | None) -> dict[str, str]:
+    ordered = list(order) if order is not None else sorted(set(groups))
+    return {g: colour(i) for i, g in enumerate(ordered)}
+
+
+def plot_curves(
+    data: pd.DataFrame,
     *,
-    metric: str = "best_error",
-    by: str | None = None,
-) -> pd.DataFrame:
-    """Mean and 95% confidence interval of ``metric`` per generation, per value of ``by``.
+    title: str = "",
+    y_label: str = "",
+    order: Sequence[str] | None = None,
+) -> go.Figure:
+    """A line (the mean) and its 95% band per condition, from :func:`curves`.
 
-    Args:
-        generations: :func:`generations_frame`.
-        runs: :func:`runs_frame` (for the ``by`` column, a dotted parameter name).
-        metric: a column of ``generations`` (``best_error``, ``mu_l1``, ``front_size``, ...).
-        by: group runs by this parameter (default: the first swept parameter, if any).
-
-    Returns:
-        Columns ``group``, ``generation``, ``mean``, ``low``, ``high``, ``runs``.
+    ``order`` fixes the conditions' colours (default: sorted), so that several figures of
+    one page agree.
     """
-    if by is None:
-        swept = [c for c in runs.columns if runs[c].nunique(dropna=False) > 1 and "." in c]
-        by = swept[0] if swept else None
-    frame = generations[["run_id", "generation", metric]].copy()
-    if by is not None:
-        frame = frame.merge(runs[["run_id", by]], on="run_id")
-        frame["group"] = by + " = " + frame[by].astype(str)
-    else:
-        frame["group"] = "all runs"
-    stats = (
-        frame.groupby(["group", "generation"])[metric].agg(["mean", "std", "count"]).reset_index()
-    )
-    half = 1.96 * stats["std"].fillna(0.0) / stats["count"].map(lambda n: math.sqrt(max(n, 1)))
-    stats["low"] = stats["mean"] - half
-    stats["high"] = stats["mean"] + half
-    return stats.rename(columns={"count": "runs"})[
-        ["group", "generation", "mean", "low", "high", "runs"]
-    ]
-
-
-def plot_curves(data: pd.DataFrame, *, title: str = "", y_label: str = "") -> go.Figure:
-    """Lines with 95% bands, one per group, from :func:`curves`."""
     fig = go.Figure()
+    colours = _colours(data["group"].astype(str).tolist(), order)
     for group, part in data.groupby("group", sort=True):
+        name, c = str(group), colours.get(str(group), colour(len(colours)))
         x = part["generation"].tolist()
         fig.add_trace(
             go.Scatter(
                 x=x + x[::-1],
                 y=part["high"].tolist() + part["low"].tolist()[::-1],
                 fill="toself",
-                line={"width": 0},
-                opacity=0.2,
+                fillcolor=_translucent(c),
+                line={"width": 0, "color": c},
                 showlegend=False,
                 hoverinfo="skip",
-                name=str(group),
+                legendgroup=name,
+                name=name,
             )
         )
-        fig.add_trace(go.Scatter(x=x, y=part["mean"], mode="lines", name=str(group)))
-    fig.update_layout(title=title, xaxis_title="generation", yaxis_title=y_label or "value")
+        fig.add_trace(
+            go.Scatter(
+                x=x,
+                y=part["mean"],
+                mode="lines",
+                name=name,
+                legendgroup=name,
+                line={"color": c},
+                customdata=part[["low", "high", "runs"]].to_numpy(),
+                hovertemplate="generation %{x}<br>mean %{y:.6g}<br>95% interval "
+                "%{customdata[0]:.6g} to %{customdata[1]:.6g}<br>%{customdata[2]} runs"
+                "<extra>%{fullData.name}</extra>",
+            )
+        )
+    fig.update_layout(
+        title=title,
+        xaxis_title="generation",
+        yaxis_title=y_label or "value",
+        legend={"title": {"text": "condition"}},
+    )
+    return fig
+
+
+def plot_sweep(data: pd.DataFrame, *, parameter: str, metric: str, title: str = "") -> go.Figure:
+    """``metric`` against ``parameter`` at a few generations, from :func:`sweep_values`: one
+    line with 95% error bars per generation (and per value of the other swept keys)."""
+    fig = go.Figure()
+    keys = list(data.groupby(["generation", "others"], sort=True).groups)
+    for i, (generation, others) in enumerate(keys):
+        part = data[(data["generation"] == generation) & (data["others"] == others)]
+        name = f"generation {generation}" + (f", {others}" if others else "")
+        fig.add_trace(
+            go.Scatter(
+                x=part["value"],
+                y=part["mean"],
+                mode="lines+markers",
+                name=name,
+                line={"color": colour(i)},
+                error_y={
+                    "type": "data",
+                    "symmetric": False,
+                    "array": (part["high"] - part["mean"]).tolist(),
+                    "arrayminus": (part["mean"] - part["low"]).tolist(),
+                },
+            )
+        )
+    fig.update_layout(
+        title=title or f"{metric} against {parameter}",
+        xaxis_title=parameter,
+        yaxis_title=metric,
+    )
+    return fig
+
+
+def plot_fronts(
+    data: pd.DataFrame,
+    *,
+    x: str,
+    y: str,
+    title: str = "",
+    order: Sequence[str] | None = None,
+) -> go.Figure:
+    """The genomes of final Pareto fronts, ``x`` against ``y``, one colour per condition (from
+    :func:`final_fronts`; each run's front is drawn as a step line through its members)."""
+    fig = go.Figure()
+    colours = _colours(data["group"].astype(str).tolist(), order)
+    for group, part in data.groupby("group", sort=True):
+        name, c = str(group), colours.get(str(group), colour(len(colours)))
+        first = True
+        for run_id, front in part.groupby("run_id", sort=True):
+            front = front.sort_values([x, y])
+            fig.add_trace(
+                go.Scatter(
+                    x=front[x],
+                    y=front[y],
+                    mode="lines+markers",
+                    line={"shape": "hv", "color": c, "width": 1},
+                    marker={"size": 6, "color": c},
+                    name=name,
+                    legendgroup=name,
+                    showlegend=first,
+                    text=[f"run {run_id}, genome {g}" for g in front["genome_id"]],
+                    hovertemplate="%{text}<br>" + x + " %{x:.6g}<br>" + y + " %{y:.6g}"
+                    "<extra>%{fullData.name}</extra>",
+                )
+            )
+            first = False
+    fig.update_layout(title=title, xaxis_title=x, yaxis_title=y)
     return fig

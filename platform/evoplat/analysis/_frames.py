@@ -103,19 +103,34 @@ def runs_table(records: Sequence[RunRecord]) -> pd.DataFrame:
 
 
 def generations_frame(
-    source: Source, experiment: ExperimentRef, runs: Sequence[int] | None = None
+    source: Source,
+    experiment: ExperimentRef,
+    runs: Sequence[int] | None = None,
+    *,
+    every: int = 1,
 ) -> pd.DataFrame:
     """One row per (run, generation): sizes, best genome, and every summary number
-    (``best_error``, ``mu_l1``, ``mu_hamming``, ...)."""
+    (``best_error``, ``mu_l1``, ``mu_hamming``, ...).
+
+    ``every`` > 1 keeps every ``every``-th generation and each run's last one (chosen in SQL:
+    a quick look at a big sweep).
+    """
     with _reader(source) as reader:
         run_ids = [r.id for r in selected_runs(reader, experiment, runs)]
-        return generations_table(reader, run_ids)
+        return generations_table(reader, run_ids, every=every)
 
 
-def generations_table(reader: StoreReader, run_ids: Sequence[int]) -> pd.DataFrame:
+def generations_table(
+    reader: StoreReader, run_ids: Sequence[int], *, every: int = 1
+) -> pd.DataFrame:
     cols = TABLE_COLUMNS["generations"]
     rows = []
-    for row in reader.rows("generations", run_ids):
+    source = (
+        reader.generation_rows(run_ids)
+        if every <= 1
+        else reader.sampled_generation_rows(run_ids, every)
+    )
+    for row in source:
         item = dict(zip(cols, row, strict=True))
         summary = loads(cast(str, item.pop("summary"))) or {}
         item.update(summary)
@@ -161,6 +176,32 @@ def genomes_table(
     if frame.empty:
         frame = pd.DataFrame(columns=[c for c in cols if c not in ("data", "metrics")])
     return frame
+
+
+def final_fronts_frame(
+    source: Source, experiment: ExperimentRef, runs: Sequence[int] | None = None
+) -> pd.DataFrame:
+    """The Pareto front of each run's last recorded generation: one row per member with
+    ``run_id``, ``generation``, ``genome_id``, ``position`` and every metric."""
+    with _reader(source) as reader:
+        run_ids = [r.id for r in selected_runs(reader, experiment, runs)]
+        return final_fronts_table(reader, run_ids)
+
+
+def final_fronts_table(reader: StoreReader, run_ids: Sequence[int]) -> pd.DataFrame:
+    rows: list[dict[str, Any]] = []
+    for run_id, (generation, front) in sorted(reader.last_fronts(run_ids).items()):
+        for position, g in enumerate(reader.genomes(run_id, front)):
+            rows.append(
+                {
+                    "run_id": run_id,
+                    "generation": generation,
+                    "genome_id": g.genome_id,
+                    "position": position,
+                    **g.metrics,
+                }
+            )
+    return pd.DataFrame(rows, columns=None if rows else ["run_id", "generation", "genome_id"])
 
 
 def population_frame(

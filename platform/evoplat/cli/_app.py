@@ -10,7 +10,17 @@ import typer
 from typer.core import TyperGroup
 
 from evoplat import __version__
-from evoplat.cli import _db, _evaluate, _export, _replay, _reproduce, _run, _status
+from evoplat.cli import (
+    _dashboard,
+    _db,
+    _evaluate,
+    _export,
+    _replay,
+    _report,
+    _reproduce,
+    _run,
+    _status,
+)
 from evoplat.cli._click import click_exceptions
 from evoplat.cli._common import configure_logging, fail, out
 
@@ -101,5 +111,7 @@ app.command("show")(_status.show)
 app.command("export")(_export.export)
 app.command("evaluate")(_evaluate.evaluate)
 app.command("replay")(_replay.replay)
+app.command("report")(_report.report)
+app.command("dashboard")(_dashboard.dashboard)
 app.command("reproduce")(_reproduce.reproduce)
 app.add_typer(_db.app, name="db")

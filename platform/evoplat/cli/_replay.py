@@ -3,15 +3,17 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
-from evoplat.cli._common import DbOption, cli_errors, fail, open_db, out
+from evoplat.cli._common import DbOption, cli_errors, fail, open_db, out, write_atomically
 from evoplat.families import decode_stored
 from evoplat.jobs import ResolvedRun
 from evoplat.records import GenomeRecord, RunRecord
+from evoplat.store import TABLE_COLUMNS, StoreReader, loads
 
 
 @cli_errors
@@ -42,7 +44,8 @@ def replay(
     db: DbOption = None,
 ) -> None:
     """Simulate a recorded genome again and write one self-contained HTML page (it opens
-    offline): an animation of the simulation and its fitness over time.
+    offline): the recorded metrics beside the replayed ones, the lineage's scaffolding
+    coefficients, the controller, an animation of the simulation and its fitness over time.
 
     Only families with a replay have one (today: assembly).
     """
@@ -64,6 +67,7 @@ def replay(
             else:
                 run = reader.run(run_id)
             record = reader.genomes(run.id, [genome_id])[0]
+            lineage = _lineage(reader, run.id, record.lineage_id)
     finally:
         store.close()
     resolved = ResolvedRun.of(run)
@@ -73,16 +77,39 @@ def replay(
     )
     path = out_path or Path(f"replay-run{run.id}-genome{record.genome_id}.html")
     _check_out(path)
-    page = family.replay_page(genome, fparams, _title(run, record))
+    page = family.replay_page(
+        genome, fparams, _title(run, record), recorded=record.metrics, lineage=lineage
+    )
     if page is None:
         raise fail(f"family {family.name} has no replay (run {run.id}); only assembly has one")
-    _write_atomically(path, page)
+    write_atomically(path, page)
     recorded = ", ".join(f"{k}={v:.10g}" for k, v in record.metrics.items())
     out.print(
         f"wrote {path} ({os.path.getsize(path) / 1e6:.1f} MB): run {run.id}, genome "
         f"{record.genome_id}; recorded {recorded}",
         markup=False,
     )
+
+
+def _lineage(reader: StoreReader, run_id: int, lineage_id: int | None) -> dict[str, Any] | None:
+    """The genome's lineage as the run recorded it: its ``lineages`` row (without ``run_id``)
+    with the keys of its JSON ``data`` (e.g. ``coefficients``); ``None`` if the run keeps no
+    lineages (Pareto algorithms name a genome's lineage but keep no table of them)."""
+    if lineage_id is None:
+        return None
+    columns = TABLE_COLUMNS["lineages"]
+    found = False
+    for row in reader.rows("lineages", [run_id]):
+        found = True
+        values = dict(zip(columns, row, strict=True))
+        if values["lineage_id"] != lineage_id:
+            continue
+        del values["run_id"]
+        data = values.pop("data")
+        parsed = data if isinstance(data, Mapping) else loads(None if data is None else str(data))
+        return {**values, **parsed} if isinstance(parsed, Mapping) else values
+    # A run that keeps lineages but none of this genome's: say so rather than "none kept".
+    return {"lineage_id": lineage_id} if found else None
 
 
 def _title(run: RunRecord, record: GenomeRecord) -> str:
@@ -99,16 +126,3 @@ def _check_out(path: Path) -> None:
         raise fail(f"--out {path}: the directory {folder} does not exist")
     if path.is_dir():
         raise fail(f"--out {path}: is a directory (give a file name, e.g. {path / 'replay.html'})")
-
-
-def _write_atomically(path: Path, text: str) -> None:
-    """Write ``text`` to a temporary file beside ``path`` and rename it into place, so that a
-    failed or interrupted replay never leaves a partial page."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        with open(tmp, "w", encoding="utf-8") as handle:  # the umask's permissions
-            handle.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise

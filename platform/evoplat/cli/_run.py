@@ -29,10 +29,11 @@ from evoplat.cli._common import (
     stop_on_signals,
 )
 from evoplat.cli._progress import DriverProgress
+from evoplat.cli._report import default_report_name
 from evoplat.cli._status import effective_status
 from evoplat.driver import Driver, WorkSummary, check_submittable, submit
 from evoplat.execution import Executor, InlineExecutor, ray_executor
-from evoplat.jobs import load_job
+from evoplat.jobs import ResolvedRun, load_job
 from evoplat.records import ExperimentRecord
 from evoplat.store import SqlStore, resolve_url, sqlite_path
 
@@ -197,15 +198,19 @@ def _report(
         f"  evoplat export {shell_quote(name)} --out {shell_quote('results/' + name)}{hint}",
         markup=False,
     )
+    page = default_report_name(name)
+    out.print(f"  evoplat report {shell_quote(name)} --out {shell_quote(page)}{hint}", markup=False)
     if "***" in store.url and hint:
         out.print(
             "  (the password is not shown: give your --db URL, or set EVOPLAT_DB)", markup=False
         )
+    metric = f"best_{ResolvedRun.of(first[0]).primary}" if first else "best_error"
     # JSON string literals are Python string literals: the code is Python whatever the name.
     code = (
         "import evoplat.analysis as ea; "
         f"g = ea.generations_frame({json.dumps(where)}, {json.dumps(name)}); "
-        'print(g.groupby("generation").mean(numeric_only=True).tail())'
+        f"r = ea.runs_frame({json.dumps(where)}, {json.dumps(name)}); "
+        f"print(ea.grid_summary(g, r, metrics=[{json.dumps(metric)}]).to_string())"
     )
     out.print(f"  python -c {shell_quote(code)}", markup=False)
 

@@ -152,6 +152,10 @@ class Family(ABC, Generic[G]):
     """Whether a genome's metrics may be remembered and reused (evaluation is deterministic and
     depends only on the genome and the evaluation parameters)."""
 
+    replayable: ClassVar[bool] = False
+    """Whether :meth:`replay_page` gives a page (``evoplat replay`` and the report link to
+    it)."""
+
     scaffolded: ClassVar[bool] = False
     """Whether the fitness is scaffolded: :meth:`scaffolding` gives a :class:`Scaffolding`
     (the ``scaffolding-lineages`` algorithm accepts only such a family)."""
@@ -239,7 +243,15 @@ class Family(ABC, Generic[G]):
         :attr:`scaffolded`."""
         return None
 
-    def replay_page(self, genome: G, params: Params, title: str) -> str | None:
+    def replay_page(
+        self,
+        genome: G,
+        params: Params,
+        title: str,
+        *,
+        recorded: Mapping[str, float] | None = None,
+        lineage: Mapping[str, Any] | None = None,
+    ) -> str | None:
         """A self-contained HTML page that replays one evaluation of ``genome`` (what
         ``evoplat replay`` writes), or ``None`` if the family has no replay (the default).
 
@@ -247,6 +259,14 @@ class Family(ABC, Generic[G]):
             genome: the genome to simulate again.
             params: the run's resolved family parameters.
             title: the page's heading (the CLI names the run and the genome).
+            recorded: the genome's metrics as the run recorded them, to show beside the
+                replayed ones (evaluation is deterministic, so they must be equal); ``None``:
+                nothing to compare with.
+            lineage: the genome's lineage, if the run's algorithm keeps lineages: the
+                ``lineages`` table's columns (``lineage_id``, ``born_generation``,
+                ``ended_generation``, ``parent_lineage_id``, ``origin``) and the keys of its
+                JSON ``data`` (e.g. ``coefficients``: the scaffolding coefficients alpha);
+                ``None``: the run keeps no lineages.
         """
         return None
 

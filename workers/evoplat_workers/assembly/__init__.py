@@ -26,7 +26,7 @@ page ``evoplat replay`` writes, built in ``_replay``) do.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any, ClassVar, get_type_hints
 
 import numpy as np
@@ -180,6 +180,7 @@ class AssemblyFamily(Family[Controller]):
     objectives: ClassVar[tuple[str, ...]] = ("f_p",)
     cacheable: ClassVar[bool] = True
     scaffolded: ClassVar[bool] = True
+    replayable: ClassVar[bool] = True
     evaluation_params: ClassVar[tuple[str, ...] | None] = (
         "sensor_input",
         *(spec.name for spec in _SIMULATOR_PARAMS),
@@ -232,14 +233,30 @@ class AssemblyFamily(Family[Controller]):
         """F_P is the goal; F_S combines the components with a lineage's coefficients."""
         return _AssemblyScaffolding()
 
-    def replay_page(self, genome: Controller, params: Params, title: str) -> str:
-        """The simulation of ``genome`` as one offline HTML page: a 3-D animation of the parts,
-        robots, tethers and welds, and E_p and the fitness components over time
-        (``_replay``)."""
+    def replay_page(
+        self,
+        genome: Controller,
+        params: Params,
+        title: str,
+        *,
+        recorded: Mapping[str, float] | None = None,
+        lineage: Mapping[str, Any] | None = None,
+    ) -> str:
+        """The simulation of ``genome`` as one offline HTML page (``_replay``): the recorded
+        metrics beside the replayed ones, the lineage's scaffolding coefficients alpha, the
+        controller's JSON form, a 3-D animation of the parts, robots, tethers and welds, and
+        E_p and the fitness components over time."""
         # Imported here: plotly and pybullet are needed only for a replay.
         from evoplat_workers.assembly._replay import replay_page
 
-        return replay_page(genome, self.sim_options(params), title)
+        return replay_page(
+            genome,
+            self.sim_options(params),
+            title,
+            recorded=recorded,
+            lineage=lineage,
+            genome_json=self.to_json(genome, params),
+        )
 
     def summarize(
         self, front: Sequence[Controller], params: Params, best: Controller | None = None

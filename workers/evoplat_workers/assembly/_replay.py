@@ -2,43 +2,51 @@
 
 Two steps, as everywhere in evoplat's plotting: :func:`replay_data` turns a
 ``simulate_trace`` into plain arrays (the frames to draw and the fitness components over time),
-:func:`replay_figures` draws them, and :func:`replay_page` joins both figures into one HTML
-page with plotly.js embedded, so it opens offline.
+:func:`replay_figures` draws them, and :func:`page_html` joins both figures into one HTML page
+with plotly.js embedded, so it opens offline; :func:`replay_page` does all three.
 
-What the 3-D animation shows at a frame (the state at the start of a control step):
+The page shows, top to bottom:
 
-* the two parts as translucent cylinders, with their three light sources (colour k = 0, 1, 2 in
-  red, green, blue);
-* the six robots as spheres in their pair's colour (pair i senses light colour i); a welded
-  robot is drawn as a diamond;
-* each pair's tether: a solid line in the pair's colour while it pulls (both tether outputs
-  > 0 in the step that starts here), a thin dashed grey line while it is off;
-* each weld as a thick black line from the robot to the nearest point of its part's axis.
+* the recorded metrics of the genome (what the run stored) beside the replayed ones (this
+  simulation's final components, and the controller's connections), compared exactly, with one
+  sentence saying whether all are equal (evaluation is deterministic: they must be);
+* the scaffolding coefficients alpha of the genome's lineage, if the run's algorithm keeps
+  lineages, and the F_S they give with the replayed components;
+* the controller: the genome's JSON form;
+* the 3-D animation (drawn by ``_replay_scene``, whose docstring lists what it shows): the
+  state at the start of every ``EVERY``-th control step, in a view box that holds the parts
+  and the robots near them;
+* E_p and the fitness components over time: "the value if the run ended here". After step t,
+  F_P from E_p(t + 1) (or min E_p so far for ``f_p_form = "best"``), gated by the running
+  v_max; F_L and F_X as the running means the simulator keeps; F_A the robots welded so far;
+  F_F from the fuel used so far; F_C from the running v_max. Their last values are the
+  evaluation's components.
 
-The components over time are "the value if the run ended here": after step t, F_P from
-E_p(t + 1) (or min E_p so far for ``f_p_form = "best"``), gated by the running v_max; F_L and F_X
-as the running means the simulator keeps; F_A the robots welded so far; F_F from the fuel used
-so far; F_C from the running v_max. Their last values are the evaluation's components.
+Every text put into the page is escaped with ``html.escape``.
 """
 
 from __future__ import annotations
 
 import html
+import json
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from evoplat_workers.assembly._coefficients import COMPONENTS, scaffolded_fitness
 from evoplat_workers.assembly._ctrnn import Controller
 from evoplat_workers.assembly._fitness import (
-    PAIR_OF_ROBOT,
     coherence,
     fuel_left,
     positioning,
     speed_gate,
 )
+from evoplat_workers.assembly._genome import connection_count, to_json
 from evoplat_workers.assembly._options import SimOptions
+from evoplat_workers.assembly._replay_scene import DIGITS, scene_figure
 from evoplat_workers.assembly._sensors import light_positions
 from evoplat_workers.assembly._world import (
     PART_LENGTH,
@@ -47,18 +55,33 @@ from evoplat_workers.assembly._world import (
     rotation_matrices,
 )
 
-__all__ = ["ReplayData", "replay_data", "replay_figures", "replay_page"]
+__all__ = [
+    "EVERY",
+    "VIEW_RADIUS",
+    "ReplayData",
+    "controller_block",
+    "lineage_table",
+    "metrics_table",
+    "page_html",
+    "replay_data",
+    "replay_figures",
+    "replay_page",
+    "replayed_metrics",
+]
 
 EVERY = 5
 """Draw every 5th control step (and the last state): 209 frames for 1040 steps."""
 
 VIEW_RADIUS = 30.0
-"""Robots farther than this from the parts' mean position are left out of the view's ranges."""
+"""A robot farther than this from both parts' centres (at that moment) is left out of the
+view's ranges: one that flies off (zero gravity, a stuck thruster) leaves the view rather than
+shrinking the assembly to a dot, and its tether ends at a marker on the view's edge."""
 
-_RING = 24  # segments of a cylinder's rim
-_PAIR_COLOURS = ("#d62728", "#2ca02c", "#1f77b4")  # light colour k = 0, 1, 2
-_PAIRS = ((0, 1), (2, 3), (4, 5))
-_DIGITS = 3  # coordinates are rounded to 0.001 in the page: it keeps the file small
+_PART_MARGIN = PART_LENGTH / 2 + PART_RADIUS
+"""Room around a part's centre in the view: more than its reach (sqrt(5^2 + 2.5^2) = 5.6)."""
+_ROBOT_MARGIN = 2.0
+"""Room around a robot's centre in the view (its radius is 0.25)."""
+_EQUAL_SENTENCE = "The replay reproduces the recorded metrics exactly."
 
 
 @dataclass(frozen=True)
@@ -68,7 +91,7 @@ class ReplayData:
     Attributes:
         steps: control steps simulated (T).
         dt: the control time step.
-        frames: the state indices drawn (0, EVERY, 2 EVERY, ..., T).
+        frames: the state indices drawn (0, every, 2 every, ..., T).
         part_position: (F, 2, 3) part centres at each frame.
         part_axis: (F, 2, 3) unit axes of the parts (their flat faces' normal).
         part_rotation: (F, 2, 3, 3) part rotation matrices.
@@ -80,7 +103,10 @@ class ReplayData:
         ep: (T + 1,) E_p of every state.
         components: name -> (T,) the components' running values after each step.
         final: the evaluation's components (what ``evaluate_batch`` returns, minus connections).
-        bounds: (3, 2) axis ranges that hold the whole run.
+        bounds: (3, 2) the view's axis ranges (rounded outwards to the page's 0.001): both
+            parts all run long, and every robot while it is within ``VIEW_RADIUS`` of a part,
+            with a margin.
+        every: every how many control steps a frame is drawn.
     """
 
     steps: int
@@ -98,6 +124,7 @@ class ReplayData:
     components: dict[str, np.ndarray]
     final: dict[str, float]
     bounds: np.ndarray
+    every: int = EVERY
 
 
 def replay_data(
@@ -105,19 +132,43 @@ def replay_data(
 ) -> ReplayData:
     """The frames and time series of a ``simulate_trace`` result."""
     steps = int(trace["tether_on"].shape[0])
-    frames = np.unique(np.append(np.arange(0, steps + 1, max(1, every)), steps))
+    every = max(1, every)
+    frames = np.unique(np.append(np.arange(0, steps + 1, every), steps))
     action = np.minimum(frames, steps - 1)  # the step that starts at the frame (the last: T - 1)
     rot = rotation_matrices(trace["part_orientation"][frames])
     # A PyBullet cylinder's axis is its local z.
     axis = rot[..., :, 2]
     part_pos = trace["part_position"][frames]
     lights = light_positions(part_pos, rot, light_offsets())  # as the robots' sensors see them
-    robot_pos = trace["robot_position"][frames]
+    welded = np.asarray(trace["welded"], dtype=bool)
+    ep = np.asarray(trace["ep"], dtype=np.float64)
+    return ReplayData(
+        steps=steps,
+        dt=options.dt,
+        frames=frames,
+        part_position=part_pos,
+        part_axis=axis,
+        part_rotation=rot,
+        lights=lights,
+        robot_position=trace["robot_position"][frames],
+        tether_on=np.asarray(trace["tether_on"], dtype=bool)[action],
+        welded=welded[action],
+        times=np.arange(steps + 1) * options.dt,
+        ep=ep,
+        components=_components(trace, options, steps),
+        final={k: float(v) for k, v in trace.items() if np.ndim(v) == 0},
+        bounds=_view_bounds(trace["part_position"], trace["robot_position"]),
+        every=every,
+    )
 
+
+def _components(
+    trace: dict[str, np.ndarray], options: SimOptions, steps: int
+) -> dict[str, np.ndarray]:
+    """Each component's running value after every step (the value if the run ended there)."""
     ep = np.asarray(trace["ep"], dtype=np.float64)
     f_p_ungated = positioning(ep[0], ep[1:], np.minimum.accumulate(ep)[1:], options.f_p_form)
     used = np.asarray(trace["fuel_used"], dtype=np.float64)
-    fuel = fuel_left(used, options.f_f_form)
     welded = np.asarray(trace["welded"], dtype=bool)
     components = {"f_p_ungated": f_p_ungated}
     running = {name: _per_step(trace, f"{name}_t", steps) for name in ("v_max", "f_l", "f_x")}
@@ -133,35 +184,25 @@ def replay_data(
     components["f_a"] = (
         np.logical_or.accumulate(welded.any(axis=2), axis=0).sum(axis=1).astype(np.float64)
     )
-    components["f_f"] = fuel.sum(axis=1)
-    final = {k: float(v) for k, v in trace.items() if np.ndim(v) == 0}
-    # The view holds the parts all run long and the robots while they stay near the work: a
-    # robot that flies off (zero gravity, a stuck thruster) leaves the view rather than
-    # shrinking the assembly to a dot. (Zoom out to follow it.)
-    parts = trace["part_position"].reshape(-1, 3)
-    robots = trace["robot_position"].reshape(-1, 3)
-    centre = parts.mean(axis=0)
-    near = robots[np.linalg.norm(robots - centre, axis=1) <= VIEW_RADIUS]
-    everything = np.concatenate([parts, near])
-    margin = PART_LENGTH / 2 + PART_RADIUS
-    bounds = np.stack([everything.min(axis=0) - margin, everything.max(axis=0) + margin], 1)
-    return ReplayData(
-        steps=steps,
-        dt=options.dt,
-        frames=frames,
-        part_position=part_pos,
-        part_axis=axis,
-        part_rotation=rot,
-        lights=lights,
-        robot_position=robot_pos,
-        tether_on=np.asarray(trace["tether_on"], dtype=bool)[action],
-        welded=welded[action],
-        times=np.arange(steps + 1) * options.dt,
-        ep=ep,
-        components=components,
-        final=final,
-        bounds=bounds,
-    )
+    components["f_f"] = fuel_left(used, options.f_f_form).sum(axis=1)
+    return components
+
+
+def _view_bounds(parts: np.ndarray, robots: np.ndarray) -> np.ndarray:
+    """(3, 2) axis ranges holding both parts (T + 1, 2, 3) all run long and every robot
+    (T + 1, 6, 3) while it is within VIEW_RADIUS of a part's centre, with margins; rounded
+    outwards to the page's precision, so that a point clipped to them stays inside when it
+    is rounded."""
+    distance = np.linalg.norm(robots[:, :, None, :] - parts[:, None, :, :], axis=3).min(axis=2)
+    near = robots[distance <= VIEW_RADIUS]  # (n, 3)
+    flat = parts.reshape(-1, 3)
+    low = flat.min(axis=0) - _PART_MARGIN
+    high = flat.max(axis=0) + _PART_MARGIN
+    if len(near):
+        low = np.minimum(low, near.min(axis=0) - _ROBOT_MARGIN)
+        high = np.maximum(high, near.max(axis=0) + _ROBOT_MARGIN)
+    scale = 10.0**DIGITS
+    return np.stack([np.floor(low * scale) / scale, np.ceil(high * scale) / scale], axis=1)
 
 
 def _per_step(trace: dict[str, np.ndarray], name: str, steps: int) -> np.ndarray | None:
@@ -171,236 +212,9 @@ def _per_step(trace: dict[str, np.ndarray], name: str, steps: int) -> np.ndarray
     return values if values.shape == (steps,) else None
 
 
-# -- drawing --------------------------------------------------------------------------------
-
-
-def _cylinder_mesh(centre: np.ndarray, rot: np.ndarray) -> tuple[np.ndarray, list[list[int]]]:
-    """Vertices (2 R + 2, 3) and triangles (i, j, k lists) of a closed cylinder."""
-    angles = np.linspace(0.0, 2 * math.pi, _RING, endpoint=False)
-    ring = np.stack(
-        [PART_RADIUS * np.cos(angles), PART_RADIUS * np.sin(angles), np.zeros(_RING)], 1
-    )
-    half = np.array([0.0, 0.0, PART_LENGTH / 2])
-    local = np.concatenate([ring - half, ring + half, [-half, half]])
-    vertices = centre + local @ rot.T
-    i: list[int] = []
-    j: list[int] = []
-    k: list[int] = []
-    bottom, top = 2 * _RING, 2 * _RING + 1  # the caps' centres
-    for a in range(_RING):
-        b = (a + 1) % _RING
-        for tri in ((a, b, _RING + a), (b, _RING + b, _RING + a), (a, b, bottom)):
-            i.append(tri[0])
-            j.append(tri[1])
-            k.append(tri[2])
-        i.append(_RING + a)
-        j.append(_RING + b)
-        k.append(top)
-    return vertices, [i, j, k]
-
-
-def _xyz(points: np.ndarray) -> dict[str, list[float | None]]:
-    """Scatter3d coordinates; a NaN row breaks a line (it becomes None in the page)."""
-    out: dict[str, list[float | None]] = {}
-    for d, name in enumerate("xyz"):
-        out[name] = [None if math.isnan(v) else round(float(v), _DIGITS) for v in points[:, d]]
-    return out
-
-
-def _segments(pairs: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
-    """Points of separate line segments, NaN-separated (a NaN point when there are none, so
-    that the trace stays in the figure)."""
-    rows: list[np.ndarray] = []
-    for a, b in pairs:
-        rows += [a, b, np.full(3, np.nan)]
-    return np.array(rows) if rows else np.full((1, 3), np.nan)
-
-
-def _frame_traces(data: ReplayData, f: int) -> list[dict[str, Any]]:
-    """The traces of frame ``f``, in the figure's trace order."""
-    traces: list[dict[str, Any]] = []
-    for p in range(2):
-        vertices, _ = _cylinder_mesh(data.part_position[f, p], data.part_rotation[f, p])
-        traces.append({"type": "mesh3d", **_xyz(vertices)})
-    traces.append({"type": "scatter3d", **_xyz(data.lights[f].reshape(-1, 3))})
-    robots = data.robot_position[f]
-    welded_robot = data.welded[f].any(axis=1)
-    traces.append(
-        {
-            "type": "scatter3d",
-            **_xyz(robots),
-            "marker": {
-                "symbol": ["diamond" if w else "circle" for w in welded_robot],
-                "size": 7,
-                "color": [_PAIR_COLOURS[PAIR_OF_ROBOT[r]] for r in range(6)],
-                "line": {"color": "black", "width": 1},
-            },
-        }
-    )
-    for on in (True, False):
-        pts = _segments(
-            [
-                (robots[a], robots[b])
-                for i, (a, b) in enumerate(_PAIRS)
-                if data.tether_on[f, i] == on
-            ]
-        )
-        traces.append({"type": "scatter3d", **_xyz(pts)})
-    welds = []
-    for r in range(6):
-        for p in range(2):
-            if data.welded[f, r, p]:
-                centre, axis = data.part_position[f, p], data.part_axis[f, p]
-                t = float(
-                    np.clip(np.dot(robots[r] - centre, axis), -PART_LENGTH / 2, PART_LENGTH / 2)
-                )
-                welds.append((robots[r], centre + t * axis))
-    traces.append({"type": "scatter3d", **_xyz(_segments(welds))})
-    return traces
-
-
 def replay_figures(data: ReplayData, title: str) -> tuple[Any, Any]:
     """The 3-D animation and the components over time (two plotly figures)."""
-    return _scene_figure(data, title), _components_figure(data)
-
-
-def _scene_figure(data: ReplayData, title: str) -> Any:
-    """The parts, lights, robots, tethers and welds, one animation frame per recorded step."""
-    import plotly.graph_objects as go
-
-    fig = go.Figure()
-    first = _frame_traces(data, 0)
-    _, triangles = _cylinder_mesh(data.part_position[0, 0], data.part_rotation[0, 0])
-    for p in range(2):
-        fig.add_trace(
-            go.Mesh3d(
-                **{k: first[p][k] for k in "xyz"},
-                i=triangles[0],
-                j=triangles[1],
-                k=triangles[2],
-                color="#9e9e9e",
-                opacity=0.45,
-                flatshading=True,
-                name=f"part {p + 1}",
-                showlegend=True,
-                hoverinfo="name",
-            )
-        )
-    fig.add_trace(
-        go.Scatter3d(
-            **{k: first[2][k] for k in "xyz"},
-            mode="markers",
-            marker={"size": 4, "color": [c for _ in range(2) for c in _PAIR_COLOURS]},
-            name="light sources",
-            text=[f"part {p + 1}, colour {k}" for p in range(2) for k in range(3)],
-            hoverinfo="text",
-        )
-    )
-    fig.add_trace(
-        go.Scatter3d(
-            **{k: first[3][k] for k in "xyz"},
-            mode="markers",
-            marker=first[3]["marker"],
-            name="robots (diamond: welded)",
-            text=[f"robot {r}, pair {PAIR_OF_ROBOT[r]}" for r in range(6)],
-            hoverinfo="text",
-        )
-    )
-    fig.add_trace(
-        go.Scatter3d(
-            **{k: first[4][k] for k in "xyz"},
-            mode="lines",
-            line={"color": "#ff7f0e", "width": 6},
-            name="tether on",
-            hoverinfo="name",
-        )
-    )
-    fig.add_trace(
-        go.Scatter3d(
-            **{k: first[5][k] for k in "xyz"},
-            mode="lines",
-            line={"color": "#9e9e9e", "width": 2, "dash": "dash"},
-            name="tether off",
-            hoverinfo="name",
-        )
-    )
-    fig.add_trace(
-        go.Scatter3d(
-            **{k: first[6][k] for k in "xyz"},
-            mode="lines",
-            line={"color": "black", "width": 8},
-            name="weld",
-            hoverinfo="name",
-        )
-    )
-    frames = []
-    for f, state in enumerate(data.frames.tolist()):
-        traces = _frame_traces(data, f)
-        # Only coordinates (and the robots' symbols) change; styles stay the figure's.
-        for tr in traces:
-            if tr is not traces[3]:
-                tr.pop("marker", None)
-        frames.append(go.Frame(data=traces, name=str(state), traces=list(range(len(traces)))))
-    fig.frames = frames
-    _scene_layout(fig, data, title)
-    return fig
-
-
-def _scene_layout(fig: Any, data: ReplayData, title: str) -> None:
-    """Axes in the world's proportions, a fixed camera, play and pause, a time slider."""
-    spans = np.ptp(data.bounds, axis=1)
-    play = {"frame": {"duration": 60, "redraw": True}, "fromcurrent": True, "mode": "immediate"}
-    still = {"frame": {"duration": 0, "redraw": True}, "mode": "immediate"}
-    fig.update_layout(
-        title=title,
-        height=720,
-        uirevision="replay",
-        scene={
-            **{
-                f"{axis}axis": {"range": data.bounds[d].tolist(), "title": axis}
-                for d, axis in enumerate("xyz")
-            },
-            "aspectmode": "manual",
-            "aspectratio": {axis: float(spans[d] / spans.max()) for d, axis in enumerate("xyz")},
-            "camera": {"eye": {"x": 0.0, "y": -1.6, "z": 0.9}},
-        },
-        updatemenus=[
-            {
-                "type": "buttons",
-                "direction": "left",
-                "x": 0.0,
-                "y": 0.0,
-                "xanchor": "left",
-                "yanchor": "top",
-                "pad": {"t": 40},
-                "buttons": [
-                    {"label": "play", "method": "animate", "args": [None, play]},
-                    {
-                        "label": "pause",
-                        "method": "animate",
-                        "args": [[None], {**still, "transition": {"duration": 0}}],
-                    },
-                ],
-            }
-        ],
-        sliders=[
-            {
-                "x": 0.12,
-                "len": 0.88,
-                "y": 0.0,
-                "pad": {"t": 30},
-                "currentvalue": {"prefix": "t = ", "suffix": " s"},
-                "steps": [
-                    {
-                        "label": f"{state * data.dt:.2f}",
-                        "method": "animate",
-                        "args": [[str(state)], {**still, "transition": {"duration": 0}}],
-                    }
-                    for state in data.frames.tolist()
-                ],
-            }
-        ],
-    )
+    return scene_figure(data, title), _components_figure(data)
 
 
 def _components_figure(data: ReplayData) -> Any:
@@ -426,36 +240,235 @@ def _components_figure(data: ReplayData) -> Any:
     return lines
 
 
-def replay_page(controller: Controller, options: SimOptions, title: str, every: int = EVERY) -> str:
-    """A self-contained HTML page (plotly.js embedded) replaying ``controller``'s simulation."""
-    from evoplat_workers.assembly._simulate import simulate_trace
+# -- the page -------------------------------------------------------------------------------
 
-    data = replay_data(simulate_trace(controller, options), options, every)
+
+def replayed_metrics(data: ReplayData, controller: Controller) -> dict[str, float]:
+    """The replay's metrics, as ``evaluate_batch`` gives them: the simulation's final
+    components and the controller's connections."""
+    return {**data.final, "connections": float(connection_count(controller))}
+
+
+def _same(recorded: float, replayed: float) -> bool:
+    """Exactly equal (a NaN is the same as a NaN: the evaluation gave the same nothing)."""
+    return recorded == replayed or (math.isnan(recorded) and math.isnan(replayed))
+
+
+def _number(value: float | None) -> str:
+    """A value at full (repr) precision, or a dash."""
+    return "&ndash;" if value is None else html.escape(repr(float(value)))
+
+
+def metrics_table(recorded: Mapping[str, float] | None, replayed: Mapping[str, float]) -> str:
+    """The recorded metrics beside the replayed ones (compared with ==), and one sentence
+    saying whether all are equal or which are not."""
+    recorded = dict(recorded or {})
+    names = [*replayed, *(n for n in recorded if n not in replayed)]
+    rows, differ, unrecorded, unreplayed = [], [], [], []
+    for name in names:
+        old, new = recorded.get(name), replayed.get(name)
+        if old is not None and new is not None and _same(old, new):
+            verdict = "equal"
+        elif old is not None and new is not None:
+            differ.append(name)
+            verdict = f"differs (replayed - recorded = {new - old!r})"
+        elif old is None:
+            unrecorded.append(name)
+            verdict = "not recorded"
+        else:
+            unreplayed.append(name)
+            verdict = "not replayed"
+        css = "" if verdict == "equal" else ' class="differs"'
+        rows.append(
+            f"<tr><td>{html.escape(name)}</td><td>{_number(old)}</td><td>{_number(new)}</td>"
+            f"<td{css}>{html.escape(verdict)}</td></tr>"
+        )
+    if not recorded:
+        sentence = "No recorded metrics were given, so the replayed ones stand alone."
+    elif not (differ or unrecorded or unreplayed):
+        sentence = _EQUAL_SENTENCE
+    else:
+        verb = "differs" if len(differ) == 1 else "differ"
+        parts = [f"{', '.join(differ)} {verb}" if differ else ""]
+        parts.append(f"not recorded: {', '.join(unrecorded)}" if unrecorded else "")
+        parts.append(f"not replayed: {', '.join(unreplayed)}" if unreplayed else "")
+        sentence = "The replay does not reproduce the recorded metrics: "
+        sentence += "; ".join(p for p in parts if p) + "."
+    head = "<tr><th>metric</th><th>recorded</th><th>replayed</th><th>equal</th></tr>"
+    return (
+        "<h2>Recorded and replayed metrics</h2>\n"
+        f'<p class="verdict">{html.escape(sentence)}</p>\n'
+        f'<table class="values">\n<thead>{head}</thead>\n<tbody>\n'
+        + "\n".join(rows)
+        + "\n</tbody>\n</table>\n"
+    )
+
+
+def lineage_table(lineage: Mapping[str, Any] | None, replayed: Mapping[str, float]) -> str:
+    """The scaffolding coefficients alpha of the genome's lineage (and the F_S they give with
+    the replayed components), or a sentence saying that the run keeps no lineages."""
+    head = "<h2>Scaffolding coefficients</h2>\n"
+    if lineage is None:
+        return (
+            head + "<p>This run's algorithm keeps no lineages, so the genome has no "
+            "scaffolding coefficients alpha.</p>\n"
+        )
+    about = html.escape(_lineage_sentence(lineage))
+    alpha = lineage.get("coefficients")
+    if not isinstance(alpha, list | tuple) or not alpha:
+        return f"{head}<p>{about} The run records no scaffolding coefficients for it.</p>\n"
+    weighs = COMPONENTS if len(alpha) == len(COMPONENTS) else ("",) * len(alpha)
+    rows = "\n".join(
+        f"<tr><td>alpha_{i}</td><td>{html.escape(w)}</td><td>{_number(a)}</td></tr>"
+        for i, (a, w) in enumerate(zip(alpha, weighs, strict=True))
+    )
+    formula = "F_S = f_p_ungated + " + " + ".join(
+        f"alpha_{i} {name}" for i, name in enumerate(COMPONENTS)
+    )
+    try:
+        fs = f" With the replayed components, {formula} = {scaffolded_fitness(replayed, alpha)!r}."
+    except (KeyError, TypeError, ValueError):  # not five finite numbers >= 0
+        fs = ""
+    return (
+        f"{head}<p>{about}{html.escape(fs)}</p>\n"
+        '<table class="values">\n<thead><tr><th>coefficient</th><th>weighs</th>'
+        f"<th>value</th></tr></thead>\n<tbody>\n{rows}\n</tbody>\n</table>\n"
+    )
+
+
+def _lineage_sentence(lineage: Mapping[str, Any]) -> str:
+    """E.g. "The genome belongs to lineage 3 (born in generation 2; coefficients-mutated from
+    lineage 1; not ended)."."""
+    said = []
+    if lineage.get("born_generation") is not None:
+        said.append(f"born in generation {lineage['born_generation']}")
+    origin = lineage.get("origin")
+    if origin:
+        parent = lineage.get("parent_lineage_id")
+        said.append(f"{origin}" + ("" if parent is None else f" from lineage {parent}"))
+    ended = lineage.get("ended_generation")
+    if "ended_generation" in lineage:
+        said.append("not ended" if ended is None else f"ended in generation {ended}")
+    name = f"The genome belongs to lineage {lineage.get('lineage_id', '?')}"
+    return name + (f" ({'; '.join(said)})." if said else ".")
+
+
+def _json_text(value: Any, indent: str = "") -> str:
+    """JSON with one key per line and each list of plain values (a connection, tau, ...) on
+    one line; numbers at full precision."""
+    inner = indent + "  "
+    if isinstance(value, Mapping) and value:
+        items = [f"{inner}{json.dumps(str(k))}: {_json_text(v, inner)}" for k, v in value.items()]
+        return "{\n" + ",\n".join(items) + f"\n{indent}}}"
+    nested = isinstance(value, list | tuple) and any(
+        isinstance(v, Mapping | list | tuple) for v in value
+    )
+    if nested:
+        return "[\n" + ",\n".join(inner + _json_text(v, inner) for v in value) + f"\n{indent}]"
+    return json.dumps(value)
+
+
+def controller_block(genome_json: Mapping[str, Any]) -> str:
+    """The genome's JSON form, folded: readable, and as the one line ``evoplat evaluate``
+    reads."""
+    line = json.dumps(genome_json, separators=(",", ":"))
+    return (
+        "<h2>Controller</h2>\n<details>\n<summary>The genome's JSON form (the CTRNN copied "
+        "onto every robot)</summary>\n"
+        f"<pre>{html.escape(_json_text(genome_json))}</pre>\n"
+        "<p>As one line, for <code>evoplat evaluate assembly</code> (with the run's family "
+        "parameters as <code>--set</code>):</p>\n"
+        f'<pre class="line">{html.escape(line)}</pre>\n</details>\n'
+    )
+
+
+_STYLE = (
+    "body{font-family:sans-serif;margin:1em}"
+    "table.values{border-collapse:collapse;margin-bottom:1em}"
+    "table.values th,table.values td{padding:0.15em 1em 0.15em 0;text-align:left}"
+    "table.values td:nth-child(2),table.values td:nth-child(3){font-family:monospace}"
+    "table.values thead{border-bottom:1px solid #999}"
+    ".differs{color:#b00000;font-weight:bold}"
+    ".verdict{font-weight:bold}"
+    "pre{background:#f4f4f4;padding:0.5em;overflow-x:auto}"
+    "pre.line{white-space:pre-wrap;word-break:break-all}"
+)
+
+
+def page_html(
+    data: ReplayData,
+    title: str,
+    replayed: Mapping[str, float],
+    genome_json: Mapping[str, Any],
+    *,
+    recorded: Mapping[str, float] | None = None,
+    lineage: Mapping[str, Any] | None = None,
+) -> str:
+    """The whole page (plotly.js embedded once) around the figures of ``data``."""
     fig, lines = replay_figures(data, title)
     animation: str = fig.to_html(full_html=False, include_plotlyjs=True, auto_play=False)
     series: str = lines.to_html(full_html=False, include_plotlyjs=False)
     missing = [n for n in ("f_p", "f_c", "v_max", "f_l", "f_x") if n not in data.components]
     note = (
-        f"<p>Not drawn over time: {', '.join(missing)} (the simulator's trace holds only "
-        "their final values, in the table below).</p>\n"
+        f"<p>Not drawn over time: {html.escape(', '.join(missing))} (the simulator's trace "
+        "holds only their final values, in the table above).</p>\n"
         if missing
         else ""
     )
-    rows = "".join(
-        f"<tr><td>{html.escape(k)}</td><td>{v:.10g}</td></tr>" for k, v in data.final.items()
+    intro = (
+        f"{data.steps} control steps of {data.dt:g} s, drawn every {data.every} steps. "
+        "Spheres: robots, coloured by the light colour their pair senses (diamonds: welded). "
+        "Grey cylinders: the parts (part 1 darker), with their red, green and blue light "
+        "sources. A robot farther than "
+        f"{VIEW_RADIUS:g} from both parts is outside the view: its tether ends at an open "
+        "circle on the view's edge, labelled with the robot."
     )
     return (
         '<!DOCTYPE html>\n<html>\n<head>\n<meta charset="utf-8">\n'
-        f"<title>{html.escape(title)}</title>\n"
-        "<style>body{font-family:sans-serif;margin:1em}td{padding:0 1em 0 0}</style>\n"
-        "</head>\n<body>\n"
+        f"<title>{html.escape(title)}</title>\n<style>{_STYLE}</style>\n</head>\n<body>\n"
         f"<h1>{html.escape(title)}</h1>\n"
-        f"<p>{data.steps} control steps of {options.dt:g} s; every {max(1, every)}th step is "
-        "drawn. Spheres: robots, coloured by the light colour their pair senses (diamonds: "
-        "welded). Grey cylinders: the parts, with their light sources.</p>\n"
+        + metrics_table(recorded, replayed)
+        + lineage_table(lineage, replayed)
+        + controller_block(genome_json)
+        + f"<h2>The simulation</h2>\n<p>{html.escape(intro)}</p>\n"
         + animation
         + "\n"
         + note
         + series
-        + f"\n<h2>Components of this simulation</h2>\n<table>{rows}</table>\n</body>\n</html>\n"
+        + "\n</body>\n</html>\n"
+    )
+
+
+def replay_page(
+    controller: Controller,
+    options: SimOptions,
+    title: str,
+    every: int = EVERY,
+    *,
+    recorded: Mapping[str, float] | None = None,
+    lineage: Mapping[str, Any] | None = None,
+    genome_json: Mapping[str, Any] | None = None,
+) -> str:
+    """A self-contained HTML page (plotly.js embedded) replaying ``controller``'s simulation.
+
+    Args:
+        controller: the genome to simulate.
+        options: the run's simulator options.
+        title: the page's heading.
+        every: draw every ``every``-th control step.
+        recorded: the metrics the run recorded, shown beside the replayed ones.
+        lineage: the genome's lineage as the run recorded it (``coefficients`` and the
+            lineages table's columns), or ``None`` if the run keeps no lineages.
+        genome_json: the genome's JSON form (default: the assembly codec's).
+    """
+    from evoplat_workers.assembly._simulate import simulate_trace
+
+    data = replay_data(simulate_trace(controller, options), options, every)
+    return page_html(
+        data,
+        title,
+        replayed_metrics(data, controller),
+        to_json(controller) if genome_json is None else genome_json,
+        recorded=recorded,
+        lineage=lineage,
     )

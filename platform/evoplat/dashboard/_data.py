@@ -1,0 +1,176 @@
+"""The dashboard's JSON: experiments with progress, a run's generations, one generation's
+population and front with the best genome's ancestry. Each answer is read in one snapshot."""
+
+from __future__ import annotations
+
+import math
+from typing import Any, TypeVar, cast
+
+from evoplat.jobs import ResolvedRun
+from evoplat.records import RunRecord
+from evoplat.store import TABLE_COLUMNS, Store, loads
+
+T = TypeVar("T")
+
+
+def clean(value: T) -> T:
+    """``value`` with NaN and infinities as ``None`` (JSON has neither), same shape."""
+    return cast(T, _clean(value))
+
+
+def _clean(value: Any) -> Any:
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {str(k): _clean(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_clean(v) for v in value]
+    return value
+
+
+def _progress(runs: list[RunRecord]) -> dict[str, Any]:
+    done = sum(0 if r.generation is None else r.generation + 1 for r in runs)
+    total = sum(r.generations + 1 for r in runs)
+    statuses: dict[str, int] = {}
+    for r in runs:
+        statuses[r.status] = statuses.get(r.status, 0) + 1
+    return {
+        "runs": len(runs),
+        "statuses": statuses,
+        "generations_recorded": done,
+        "generations_total": total,
+        "fraction": done / total if total else 0.0,
+    }
+
+
+def experiments(store: Store) -> list[dict[str, Any]]:
+    """Every experiment, oldest first, with its progress."""
+    with store.snapshot() as reader:
+        out = []
+        for exp in reader.experiments():
+            runs = reader.runs(exp.id)
+            out.append(
+                {
+                    "id": exp.id,
+                    "name": exp.name,
+                    "family": runs[0].setup().family if runs else None,
+                    "created_at": exp.created_at,
+                    **_progress(runs),
+                }
+            )
+        return out
+
+
+def version(store: Store, experiment_id: int) -> str:
+    """Changes whenever a generation is recorded or a run changes status (the pages poll it)."""
+    with store.snapshot() as reader:
+        runs = reader.runs(experiment_id)
+    recorded = sum(-1 if r.generation is None else r.generation for r in runs)
+    return f"{len(runs)}:{recorded}:{sorted((r.id, r.status) for r in runs)!s}"
+
+
+def runs_of(store: Store, experiment_id: int) -> list[dict[str, Any]]:
+    """The runs of an experiment: id, grid point, replicate, status, progress, best value."""
+    with store.snapshot() as reader:
+        runs = reader.runs(experiment_id)
+    out = []
+    for r in runs:
+        resolved = ResolvedRun.of(r)
+        out.append(
+            {
+                "id": r.id,
+                "point": r.point,
+                "replicate": r.replicate,
+                "status": r.status,
+                "generation": r.generation,
+                "generations": r.generations,
+                "objective": resolved.primary,
+                "best": (r.summary or {}).get(f"best_{resolved.primary}"),
+            }
+        )
+    return clean(out)
+
+
+def run(store: Store, run_id: int) -> dict[str, Any]:
+    """A run, its objectives and its summary per recorded generation, and its failures."""
+    with store.snapshot() as reader:
+        record = reader.run(run_id)
+        rows = list(reader.generation_rows([run_id]))
+        failures = [
+            dict(zip(TABLE_COLUMNS["failures"], row, strict=True))
+            for row in reader.rows("failures", [run_id])
+        ]
+    resolved = ResolvedRun.of(record)
+    return clean(
+        {
+            "id": record.id,
+            "experiment": record.experiment,
+            "experiment_id": record.experiment_id,
+            "status": record.status,
+            "point": record.point,
+            "replicate": record.replicate,
+            "seed": str(record.seed),  # 64 bits: more than a JavaScript number holds exactly
+            "generation": record.generation,
+            "generations": record.generations,
+            "objectives": list(resolved.objectives),
+            "goals": {o: resolved.family.metric(o).goal for o in resolved.objectives},
+            "history": [
+                {
+                    "generation": row.generation,
+                    "front_size": row.front_size,
+                    "best_genome_id": row.best_genome_id,
+                    **loads(row.summary),
+                }
+                for row in rows
+            ],
+            "failures": failures,
+        }
+    )
+
+
+def generation(store: Store, run_id: int, number: int) -> dict[str, Any]:
+    """One generation of a run: every member with its metrics (and whether it is on the
+    front), and the best genome with its genome and its ancestry (initial genome first)."""
+    with store.snapshot() as reader:
+        record = reader.run(run_id)
+        population, front, best_id = reader.members(run_id, number)
+        genomes = {g.genome_id: g for g in reader.genomes(run_id, population)}
+        chain = list(reversed(reader.ancestry(run_id, best_id)))
+    resolved = ResolvedRun.of(record)
+    best = chain[-1]
+    on_front = set(front)
+    return clean(
+        {
+            "run_id": run_id,
+            "generation": number,
+            "objectives": list(resolved.objectives),
+            "members": [
+                {
+                    "genome_id": gid,
+                    "front": gid in on_front,
+                    "operator": genomes[gid].operator,
+                    "birth_generation": genomes[gid].birth_generation,
+                    **genomes[gid].metrics,
+                }
+                for gid in population
+            ],
+            "best": {
+                "genome_id": best.genome_id,
+                "metrics": best.metrics,
+                "genome": resolved.family.to_json(
+                    resolved.family.decode(best.data, resolved.family_params),
+                    resolved.family_params,
+                ),
+                "replay": resolved.family.replayable,
+            },
+            "ancestry": [
+                {
+                    "genome_id": g.genome_id,
+                    "birth_generation": g.birth_generation,
+                    "operator": g.operator,
+                    **{o: g.metrics.get(o) for o in resolved.objectives},
+                }
+                for g in chain
+            ],
+        }
+    )
