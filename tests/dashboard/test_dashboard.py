@@ -225,3 +225,48 @@ def test_the_token_is_taken_from_query_cookie_or_header() -> None:
         ask(headers=[(b"cookie", b"a=b; evoplat_dashboard_token=s3cret-token")])[0]["status"] == 200
     )
     assert ask(headers=[(b"authorization", b"Bearer s3cret-token")])[0]["status"] == 200
+
+
+ASSEMBLY_JOB = """
+[experiment]
+name = "tiny-assembly"
+seed = 5
+generations = 1
+
+[family]
+name = "assembly"
+
+[algorithm]
+name = "age-pareto"
+population = 4
+"""
+
+
+@pytest.mark.slow
+def test_the_run_page_links_to_the_replay(tmp_path: Path, evoplat_bin: str) -> None:
+    """An assembly run's best genome is replayed by the dashboard on request: the page says
+    the replayed metrics equal the recorded ones. An Arrowbot run has no replay (404)."""
+    db = f"sqlite:///{tmp_path / 'runs.db'}"
+    job = write_job(tmp_path, ASSEMBLY_JOB)
+    command = [evoplat_bin, "run", str(job), "--inline", "-q", "--db", db, "--set"]
+    done = subprocess.run([*command, "family.steps=20"], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    arrowbot = write_job(tmp_path, JOB, "arrowbot.toml")
+    done = subprocess.run(
+        [evoplat_bin, "run", str(arrowbot), "--inline", "-q", "--db", db],
+        capture_output=True,
+        text=True,
+    )
+    assert done.returncode == 0, done.stderr
+    served = serve(evoplat_bin, "--db", db)
+    try:
+        generation = served.json("/api/runs/1/generations/1")
+        assert isinstance(generation, dict) and generation["best"]["replay"] is True
+        best = generation["best"]["genome_id"]
+        status, page = served.get(f"/runs/1/genomes/{best}/replay")
+        assert status == 200, page[:300]
+        assert "The replay reproduces the recorded metrics exactly." in page
+        status, body = served.get("/runs/2/genomes/0/replay")
+        assert status == 404 and "has no replay" in body
+    finally:
+        stop(served)

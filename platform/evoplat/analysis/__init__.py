@@ -48,6 +48,7 @@ from evoplat.analysis._frames import (
     runs_table,
     selected_runs,
 )
+from evoplat.analysis._replay import genome_lineage, replay_page, replay_title
 from evoplat.analysis._report_data import BestGenome, ReportData, read_report
 from evoplat.analysis._report_page import report_html, report_sections
 from evoplat.analysis._stats import CONFIDENCE, Comparison, Interval, holm, mean_interval
@@ -73,6 +74,7 @@ __all__ = [
     "fronts_frame",
     "generations_frame",
     "generations_table",
+    "genome_lineage",
     "genomes_frame",
     "genomes_table",
     "grid_summary",
@@ -86,6 +88,8 @@ __all__ = [
     "plot_sweep",
     "population_frame",
     "read_report",
+    "replay_page",
+    "replay_title",
     "report_html",
     "report_sections",
     "runs_frame",

@@ -29,7 +29,7 @@ from evoplat.errors import CorruptRecordError, GenomeFormatError, InputError
 from evoplat.families import decode_stored
 from evoplat.jobs import ResolvedRun
 from evoplat.records import RunRecord
-from evoplat.store import TABLE_COLUMNS, SqlStore, StoreReader
+from evoplat.store import TABLE_COLUMNS, SqlStore, StoreReader, TableName
 
 TABLES = ("runs", "generations", "genomes", "population", "fronts", "lineages")
 _RUNS_PER_CHUNK = 20
@@ -190,7 +190,7 @@ def _frames(reader: StoreReader, table: str, runs: list[RunRecord]) -> Iterator[
         elif table == "lineages":
             yield lineages_table(reader, [r.id for r in part])
         else:
-            rows = list(reader.rows(table, [r.id for r in part]))  # type: ignore[arg-type]
+            rows = list(reader.rows(cast(TableName, table), [r.id for r in part]))
             yield pd.DataFrame(rows, columns=list(TABLE_COLUMNS[table]))
 
 

@@ -3,17 +3,14 @@
 from __future__ import annotations
 
 import os
-from collections.abc import Mapping
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated
 
 import typer
 
+from evoplat.analysis import genome_lineage, replay_page
 from evoplat.cli._common import DbOption, cli_errors, fail, open_db, out, write_atomically
-from evoplat.families import decode_stored
 from evoplat.jobs import ResolvedRun
-from evoplat.records import GenomeRecord, RunRecord
-from evoplat.store import TABLE_COLUMNS, StoreReader, loads
 
 
 @cli_errors
@@ -67,19 +64,15 @@ def replay(
             else:
                 run = reader.run(run_id)
             record = reader.genomes(run.id, [genome_id])[0]
-            lineage = _lineage(reader, run.id, record.lineage_id)
+            lineage = genome_lineage(reader, run.id, record.lineage_id)
     finally:
         store.close()
-    resolved = ResolvedRun.of(run)
-    family, fparams = resolved.family, resolved.family_params
-    genome = decode_stored(
-        family, record.data, fparams, url=store.url, run_id=run.id, genome_id=record.genome_id
-    )
+    family = ResolvedRun.of(run).family
+    if not family.replayable:
+        raise fail(f"family {family.name} has no replay (run {run.id}); only assembly has one")
     path = out_path or Path(f"replay-run{run.id}-genome{record.genome_id}.html")
     _check_out(path)
-    page = family.replay_page(
-        genome, fparams, _title(run, record), recorded=record.metrics, lineage=lineage
-    )
+    page = replay_page(run, record, lineage, store.url)
     if page is None:
         raise fail(f"family {family.name} has no replay (run {run.id}); only assembly has one")
     write_atomically(path, page)
@@ -88,34 +81,6 @@ def replay(
         f"wrote {path} ({os.path.getsize(path) / 1e6:.1f} MB): run {run.id}, genome "
         f"{record.genome_id}; recorded {recorded}",
         markup=False,
-    )
-
-
-def _lineage(reader: StoreReader, run_id: int, lineage_id: int | None) -> dict[str, Any] | None:
-    """The genome's lineage as the run recorded it: its ``lineages`` row (without ``run_id``)
-    with the keys of its JSON ``data`` (e.g. ``coefficients``); ``None`` if the run keeps no
-    lineages (Pareto algorithms name a genome's lineage but keep no table of them)."""
-    if lineage_id is None:
-        return None
-    columns = TABLE_COLUMNS["lineages"]
-    found = False
-    for row in reader.rows("lineages", [run_id]):
-        found = True
-        values = dict(zip(columns, row, strict=True))
-        if values["lineage_id"] != lineage_id:
-            continue
-        del values["run_id"]
-        data = values.pop("data")
-        parsed = data if isinstance(data, Mapping) else loads(None if data is None else str(data))
-        return {**values, **parsed} if isinstance(parsed, Mapping) else values
-    # A run that keeps lineages but none of this genome's: say so rather than "none kept".
-    return {"lineage_id": lineage_id} if found else None
-
-
-def _title(run: RunRecord, record: GenomeRecord) -> str:
-    return (
-        f"{run.experiment}: run {run.id}, genome {record.genome_id} "
-        f"(generation {record.birth_generation}, {record.operator})"
     )
 
 

@@ -12,7 +12,7 @@ from starlette.requests import Request
 from starlette.responses import HTMLResponse, JSONResponse, PlainTextResponse, Response
 from starlette.routing import Route
 
-from evoplat.analysis import read_report, report_sections
+from evoplat.analysis import genome_lineage, read_report, replay_page, report_sections
 from evoplat.dashboard import _data, _pages
 from evoplat.dashboard._access import ASGIApp, TokenRequired
 from evoplat.errors import EvoplatError, NotFoundError
@@ -104,6 +104,18 @@ def create_app(store: Store, *, token: str | None = None) -> ASGIApp:
         data = _data.generation(store, _int(request, "run_id"), _int(request, "generation"))
         return JSONResponse(data)
 
+    @_answering
+    def replay(request: Request) -> Response:
+        run_id, genome_id = _int(request, "run_id"), _int(request, "genome_id")
+        with store.snapshot() as reader:
+            run = reader.run(run_id)
+            record = reader.genomes(run_id, [genome_id])[0]
+            lineage = genome_lineage(reader, run_id, record.lineage_id)
+        page = replay_page(run, record, lineage, store.url)
+        if page is None:
+            raise NotFoundError(f"run {run_id}'s family has no replay")
+        return HTMLResponse(page)
+
     def plotly_js(request: Request) -> Response:
         return Response(
             _plotly_js(),
@@ -121,6 +133,7 @@ def create_app(store: Store, *, token: str | None = None) -> ASGIApp:
         Route("/api/experiments/{experiment_id}/runs", api_runs),
         Route("/api/runs/{run_id}", api_run),
         Route("/api/runs/{run_id}/generations/{generation}", api_generation),
+        Route("/runs/{run_id}/genomes/{genome_id}/replay", replay),
         Route("/static/plotly.js", plotly_js),
         Route("/favicon.ico", lambda request: Response(status_code=204)),
     ]

@@ -214,8 +214,16 @@ async function show(g) {{
   fillTable(document.getElementById("best"), ["genome_id", ...Object.keys(d.best.metrics)],
             [{{genome_id: d.best.genome_id, ...d.best.metrics}}], []);
   document.getElementById("genome").textContent = JSON.stringify(d.best.genome, null, 1);
-  document.getElementById("replay").textContent = d.best.replay ?
-    "Replay it: evoplat replay " + d.best.genome_id + " --run " + runId : "";
+  const replay = document.getElementById("replay");
+  replay.replaceChildren();
+  if (d.best.replay) {{
+    const link = document.createElement("a");
+    link.href = "/runs/" + runId + "/genomes/" + d.best.genome_id + "/replay";
+    link.textContent = "replay it in 3-D (simulates: a few seconds)";
+    replay.appendChild(link);
+    replay.appendChild(document.createTextNode(
+      " or: evoplat replay " + d.best.genome_id + " --run " + runId));
+  }}
   fillTable(document.getElementById("ancestry"),
             ["genome_id", "birth_generation", "operator", ...d.objectives], d.ancestry,
             ["operator"]);
