@@ -174,3 +174,28 @@ def test_default_generations_end_where_every_run_has_got() -> None:
     assert ea.default_generations(gens) == [1, 2]  # round(2/3), round(4/3), 2
     shorter = gens[~((gens.run_id == 1) & (gens.generation == 2))]
     assert ea.default_generations(shorter, count=2) == [0, 1]
+
+
+def test_many_conditions_compare_neighbours_only() -> None:
+    """Ten values of a and two of b: 20 conditions, 190 pairs in all; neighbours are the 9
+    steps of a for each b and the 10 pairs across b: 28."""
+    runs = pd.DataFrame(
+        [
+            {"run_id": i * 2 + j + 1, "status": "finished", "family.a": i, "algorithm.b": b}
+            for i in range(10)
+            for j, b in enumerate(("x", "y"))
+        ]
+    )
+    pairs = ea.neighbour_pairs(runs)
+    assert len(pairs) == 28 and len(set(pairs)) == 28
+    assert ("family.a = 3, algorithm.b = x", "family.a = 4, algorithm.b = x") in pairs
+    assert ("family.a = 3, algorithm.b = x", "family.a = 3, algorithm.b = y") in pairs
+    assert ("family.a = 3, algorithm.b = x", "family.a = 5, algorithm.b = x") not in pairs
+    gens = pd.DataFrame(
+        {"run_id": runs.run_id, "generation": 0, "best_genome_id": 0, "best_error": runs.run_id}
+    )
+    table = ea.comparisons(gens, runs, metric="best_error", at=[0])
+    assert len(table) == 28  # auto: more than ALL_PAIRS_UP_TO conditions
+    assert len(ea.comparisons(gens, runs, metric="best_error", at=[0], pairs="all")) == 190
+    with pytest.raises(InputError):
+        ea.comparisons(gens, runs, metric="best_error", at=[0], pairs="some")

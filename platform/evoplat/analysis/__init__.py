@@ -17,6 +17,7 @@ The ``*_table`` functions and :func:`selected_runs` build the same frames from a
 from __future__ import annotations
 
 from evoplat.analysis._conditions import (
+    ALL_PAIRS_UP_TO,
     By,
     comparisons,
     condition_labels,
@@ -24,6 +25,7 @@ from evoplat.analysis._conditions import (
     default_generations,
     final_values,
     grid_summary,
+    neighbour_pairs,
     numeric_columns,
     sweep_values,
     swept_keys,
@@ -54,6 +56,7 @@ from evoplat.analysis._report_page import report_html, report_sections
 from evoplat.analysis._stats import CONFIDENCE, Comparison, Interval, holm, mean_interval
 
 __all__ = [
+    "ALL_PAIRS_UP_TO",
     "CONFIDENCE",
     "BestGenome",
     "By",
@@ -82,6 +85,7 @@ __all__ = [
     "lineages_frame",
     "lineages_table",
     "mean_interval",
+    "neighbour_pairs",
     "numeric_columns",
     "plot_curves",
     "plot_fronts",

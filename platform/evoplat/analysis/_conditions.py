@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from itertools import pairwise
 
 import numpy as np
 import pandas as pd
@@ -209,6 +210,27 @@ def default_generations(generations: pd.DataFrame, count: int = 3) -> list[int]:
     return sorted(picks)
 
 
+ALL_PAIRS_UP_TO = 8
+"""With at most this many conditions every pair is compared; with more, neighbours only."""
+
+
+def neighbour_pairs(runs: pd.DataFrame, by: By = None) -> list[tuple[str, str]]:
+    """Pairs of conditions that differ in one key only, and there in neighbouring values
+    (0.1 against 0.15, not against 0.9): a sweep of 42 grid points gives 61 such pairs
+    instead of 861."""
+    keys = group_keys(runs, by)
+    labels = condition_labels(runs, keys)
+    table = runs.set_index("run_id")[keys].assign(label=labels).drop_duplicates("label")
+    pairs: list[tuple[str, str]] = []
+    for key in keys:
+        others = [k for k in keys if k != key]
+        groups = table.groupby(others, sort=True, dropna=False) if others else [((), table)]
+        for _, group in groups:
+            ordered = group.sort_values(key)["label"].tolist()
+            pairs.extend(pairwise(ordered))
+    return pairs
+
+
 def comparisons(
     generations: pd.DataFrame,
     runs: pd.DataFrame,
@@ -216,19 +238,29 @@ def comparisons(
     metric: str,
     at: Sequence[int] | None = None,
     by: By = None,
+    pairs: str = "auto",
 ) -> pd.DataFrame:
-    """Every pair of conditions compared at each generation of ``at`` (default:
+    """Pairs of conditions compared at each generation of ``at`` (default:
     :func:`default_generations`): two-sided Mann-Whitney U, Holm-corrected over the pairs of
     one generation, and the Vargha-Delaney A effect size.
+
+    ``pairs``: ``"all"``, ``"neighbours"`` (:func:`neighbour_pairs`), or ``"auto"`` (all of
+    them up to :data:`ALL_PAIRS_UP_TO` conditions, else neighbours).
 
     Columns: ``generation``, ``a``, ``b``, ``n_a``, ``n_b``, ``u``, ``p``, ``p_holm``, ``a12``,
     ``mean_a``, ``mean_b``.
     """
+    if pairs not in ("auto", "all", "neighbours"):
+        raise InputError(f"pairs {pairs!r}: expected 'auto', 'all' or 'neighbours'")
     at = list(default_generations(generations) if at is None else at)
+    many = condition_labels(runs, by).nunique() > ALL_PAIRS_UP_TO
+    chosen = (
+        neighbour_pairs(runs, by) if pairs == "neighbours" or (pairs == "auto" and many) else None
+    )
     rows = []
     for generation in at:
         samples = values_at(generations, runs, metric=metric, generation=generation, by=by)
-        for c in compare_conditions(samples):
+        for c in compare_conditions(samples, chosen):
             rows.append(
                 {
                     "generation": generation,

@@ -125,29 +125,34 @@ def plot_fronts(
     order: Sequence[str] | None = None,
 ) -> go.Figure:
     """The genomes of final Pareto fronts, ``x`` against ``y``, one colour per condition (from
-    :func:`final_fronts`; each run's front is drawn as a step line through its members)."""
+    :func:`final_fronts_frame` with a ``group`` column): each run's front is a step line
+    through its members, the runs of a condition one trace (broken between runs), so that a
+    sweep of thousands of runs stays a few dozen traces."""
     fig = go.Figure()
     colours = _colours(data["group"].astype(str).tolist(), order)
     for group, part in data.groupby("group", sort=True):
         name, c = str(group), colours.get(str(group), colour(len(colours)))
-        first = True
+        xs: list[float | None] = []
+        ys: list[float | None] = []
+        text: list[str] = []
         for run_id, front in part.groupby("run_id", sort=True):
             front = front.sort_values([x, y])
-            fig.add_trace(
-                go.Scatter(
-                    x=front[x],
-                    y=front[y],
-                    mode="lines+markers",
-                    line={"shape": "hv", "color": c, "width": 1},
-                    marker={"size": 6, "color": c},
-                    name=name,
-                    legendgroup=name,
-                    showlegend=first,
-                    text=[f"run {run_id}, genome {g}" for g in front["genome_id"]],
-                    hovertemplate="%{text}<br>" + x + " %{x:.6g}<br>" + y + " %{y:.6g}"
-                    "<extra>%{fullData.name}</extra>",
-                )
+            xs += [*front[x].astype(float).tolist(), None]
+            ys += [*front[y].astype(float).tolist(), None]
+            text += [*(f"run {run_id}, genome {g}" for g in front["genome_id"]), ""]
+        fig.add_trace(
+            go.Scatter(
+                x=xs,
+                y=ys,
+                mode="lines+markers",
+                line={"shape": "hv", "color": c, "width": 1},
+                marker={"size": 6, "color": c},
+                name=name,
+                legendgroup=name,
+                text=text,
+                hovertemplate="%{text}<br>" + x + " %{x:.6g}<br>" + y + " %{y:.6g}"
+                "<extra>%{fullData.name}</extra>",
             )
-            first = False
+        )
     fig.update_layout(title=title, xaxis_title=x, yaxis_title=y)
     return fig

@@ -41,6 +41,10 @@ from evoplat.store import TABLE_COLUMNS, StoreReader
 POINTS_PER_CURVE = 300
 """At most about this many generations per run are read for the time series (by default)."""
 
+ROWS_READ = 300_000
+"""...and at most about this many generation rows in all (a sweep of thousands of runs gets
+fewer points per curve: its curves are means over many runs, and stay smooth)."""
+
 
 @dataclass(frozen=True)
 class AncestryStep:
@@ -134,7 +138,8 @@ def read_report(
         keys = group_keys(runs, by)
         labels = condition_labels(runs, keys)
         longest = max(r.generations for r in records)
-        step = every or max(1, math.ceil(longest / POINTS_PER_CURVE))
+        total = sum(r.generations + 1 for r in records)
+        step = every or max(1, math.ceil(longest / POINTS_PER_CURVE), math.ceil(total / ROWS_READ))
         ids = [r.id for r in records]
         generations = generations_table(reader, ids, every=step)
         if at is None:

@@ -11,7 +11,13 @@ from typing import Any
 
 import pandas as pd
 
-from evoplat.analysis._conditions import comparisons, curves, grid_summary, sweep_values
+from evoplat.analysis._conditions import (
+    ALL_PAIRS_UP_TO,
+    comparisons,
+    curves,
+    grid_summary,
+    sweep_values,
+)
 from evoplat.analysis._figures import plot_curves, plot_fronts, plot_sweep
 from evoplat.analysis._report_data import BestGenome, ReportData
 
@@ -200,7 +206,9 @@ def _sweep_section(data: ReportData) -> str:
 
 def _comparisons_section(data: ReportData) -> str:
     parts = [
-        '<p class="note">Every pair of conditions at each generation: two-sided Mann-Whitney U '
+        '<p class="note">Pairs of conditions at each generation (every pair with up to '
+        f"{ALL_PAIRS_UP_TO} conditions; with more, the pairs that differ in one swept key, "
+        "in neighbouring values): two-sided Mann-Whitney U "
         "(scipy), p-values Holm-corrected over the pairs of one generation, and the "
         "Vargha-Delaney A effect size (the probability that a run of the first condition has "
         "the larger value; 0.5: no difference).</p>"
@@ -333,8 +341,24 @@ def _best_genome(best: BestGenome, data: ReportData) -> str:
         + "<details><summary>the genome</summary>"
         + f"<pre>{_e(json.dumps(best.genome, indent=1))}</pre></details>"
         + f"<details><summary>its ancestry: {len(best.ancestry)} genomes from the initial "
-        "population</summary>" + table(steps, text_columns=["operator"]) + "</details>"
+        "population</summary>" + _steps(steps) + "</details>"
     )
+
+
+LONG_ANCESTRY = 60
+"""A longer ancestry is printed as text columns rather than an HTML table (a fifth of the
+bytes: a sweep's 42 best genomes with 600 ancestors each would otherwise weigh 4.6 MB)."""
+
+
+def _steps(steps: pd.DataFrame) -> str:
+    if len(steps) <= LONG_ANCESTRY:
+        return table(steps, text_columns=["operator"])
+    cells = [[str(c) for c in steps.columns]] + [
+        [_number(v) for v in row] for row in steps.itertuples(index=False)
+    ]
+    widths = [max(len(row[i]) for row in cells) for i in range(len(steps.columns))]
+    lines = ["  ".join(v.rjust(w) for v, w in zip(row, widths, strict=True)) for row in cells]
+    return f"<pre>{_e(chr(10).join(lines))}</pre>"
 
 
 def _failures_section(data: ReportData) -> str:

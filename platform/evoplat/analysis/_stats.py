@@ -84,8 +84,11 @@ class Comparison:
     """Vargha-Delaney A: P(a run of ``a`` has the larger value), ties counted half."""
 
 
-def compare_conditions(samples: Mapping[str, Sequence[float]]) -> list[Comparison]:
-    """Every pair of conditions compared (two-sided Mann-Whitney U), with Holm-corrected p.
+def compare_conditions(
+    samples: Mapping[str, Sequence[float]], pairs: Sequence[tuple[str, str]] | None = None
+) -> list[Comparison]:
+    """Pairs of conditions compared (two-sided Mann-Whitney U), with p Holm-corrected over
+    the pairs compared; ``pairs`` (default: every pair) in the order to report them.
 
     Conditions with no values are left out; a pair whose values are all equal has p = 1.
     """
@@ -97,7 +100,10 @@ def compare_conditions(samples: Mapping[str, Sequence[float]]) -> list[Compariso
     }
     clean = {k: v for k, v in clean.items() if v.size}
     raw: list[tuple[str, str, int, int, float, float, float]] = []
-    for a, b in combinations(clean, 2):
+    wanted = combinations(clean, 2) if pairs is None else pairs
+    for a, b in wanted:
+        if a not in clean or b not in clean:
+            continue
         x, y = clean[a], clean[b]
         if np.all(np.concatenate([x, y]) == x[0]):
             u, p = x.size * y.size / 2.0, 1.0
