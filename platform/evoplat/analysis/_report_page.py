@@ -15,6 +15,7 @@ from evoplat.analysis._conditions import (
     ALL_PAIRS_UP_TO,
     comparisons,
     curves,
+    final_values,
     grid_summary,
     sweep_values,
 )
@@ -253,8 +254,6 @@ def _family_section(data: ReportData) -> str:
 
 def _convergence_density(data: ReportData) -> list[str]:
     """Arrowbot's mu against the time to convergence (fig. 3.6's density), per run."""
-    from evoplat.analysis._conditions import final_values
-
     primary = data.objective_column(data.objectives[0])
     if "mu_l1" not in data.generations.columns or primary not in data.generations.columns:
         return []

@@ -245,3 +245,12 @@ def write_atomically(path: Path, text: str) -> None:
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+
+
+def check_out_file(path: Path, example: str) -> None:
+    """Refuse an ``--out`` file that cannot be written, before any work is done."""
+    folder = path.parent if str(path.parent) else Path(".")
+    if not folder.is_dir():
+        raise fail(f"--out {path}: the directory {folder} does not exist")
+    if path.is_dir():
+        raise fail(f"--out {path}: is a directory (give a file name, e.g. {path / example})")

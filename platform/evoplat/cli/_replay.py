@@ -9,7 +9,15 @@ from typing import Annotated
 import typer
 
 from evoplat.analysis import genome_lineage, replay_page
-from evoplat.cli._common import DbOption, cli_errors, fail, open_db, out, write_atomically
+from evoplat.cli._common import (
+    DbOption,
+    check_out_file,
+    cli_errors,
+    fail,
+    open_db,
+    out,
+    write_atomically,
+)
 from evoplat.jobs import ResolvedRun
 
 
@@ -47,7 +55,7 @@ def replay(
     Only families with a replay have one (today: assembly).
     """
     if out_path is not None:
-        _check_out(out_path)
+        check_out_file(out_path, "replay.html")
     store = open_db(db, read_only=True)
     try:
         with store.snapshot() as reader:
@@ -71,7 +79,7 @@ def replay(
     if not family.replayable:
         raise fail(f"family {family.name} has no replay (run {run.id}); only assembly has one")
     path = out_path or Path(f"replay-run{run.id}-genome{record.genome_id}.html")
-    _check_out(path)
+    check_out_file(path, "replay.html")
     page = replay_page(run, record, lineage, store.url)
     if page is None:
         raise fail(f"family {family.name} has no replay (run {run.id}); only assembly has one")
@@ -82,12 +90,3 @@ def replay(
         f"{record.genome_id}; recorded {recorded}",
         markup=False,
     )
-
-
-def _check_out(path: Path) -> None:
-    """Refuse an --out that cannot be written, before anything is simulated."""
-    folder = path.parent if str(path.parent) else Path(".")
-    if not folder.is_dir():
-        raise fail(f"--out {path}: the directory {folder} does not exist")
-    if path.is_dir():
-        raise fail(f"--out {path}: is a directory (give a file name, e.g. {path / 'replay.html'})")

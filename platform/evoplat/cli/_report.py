@@ -9,7 +9,15 @@ from typing import Annotated
 import typer
 
 from evoplat.analysis import read_report, report_html
-from evoplat.cli._common import DbOption, cli_errors, fail, open_db, out, write_atomically
+from evoplat.cli._common import (
+    DbOption,
+    check_out_file,
+    cli_errors,
+    fail,
+    open_db,
+    out,
+    write_atomically,
+)
 
 
 def _generations(text: str | None) -> list[int] | None:
@@ -85,11 +93,7 @@ def report(
     """
     generations = _generations(at)
     path = out_path or Path(default_report_name(experiment))
-    folder = path.parent if str(path.parent) else Path(".")
-    if not folder.is_dir():
-        raise fail(f"--out {path}: the directory {folder} does not exist")
-    if path.is_dir():
-        raise fail(f"--out {path}: is a directory (give a file name, e.g. {path / 'report.html'})")
+    check_out_file(path, "report.html")
     store = open_db(db, initialize=False, read_only=True)
     try:
         data = read_report(store, experiment, by=by, at=generations, every=every, url=store.url)
