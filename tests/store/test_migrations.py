@@ -14,12 +14,27 @@ from alembic.runtime.migration import MigrationContext
 
 from evoplat.errors import NotFoundError, SchemaMismatchError
 from evoplat.store import SqlStore, open_store
-from evoplat.store._models import Base
-from evoplat.store._schema import alembic_config, head_revision
+from evoplat.store._models import metadata
+from evoplat.store._schema import alembic_config, alembic_head, head_revision
 
 from dbdump import query
 
 FIXTURES = Path(__file__).parent / "fixtures"
+
+
+def test_the_expected_revision_is_alembics_head() -> None:
+    """HEAD_REVISION (read without Alembic, for a fast start) is the migrations' head."""
+    assert head_revision() == alembic_head()
+
+
+def test_the_revision_is_read_as_alembic_reads_it(db_url: str) -> None:
+    store = open_store(db_url)
+    assert store.schema()[0] == head_revision()
+    store.close()
+    engine = sa.create_engine(db_url)
+    with engine.connect() as conn:
+        assert MigrationContext.configure(conn).get_current_revision() == head_revision()
+    engine.dispose()
 
 
 def test_models_and_migrations_agree(db_url: str) -> None:
@@ -27,7 +42,7 @@ def test_models_and_migrations_agree(db_url: str) -> None:
     store.close()
     engine = sa.create_engine(db_url)
     with engine.connect() as conn:
-        diff = compare_metadata(MigrationContext.configure(conn), Base.metadata)
+        diff = compare_metadata(MigrationContext.configure(conn), metadata)
     engine.dispose()
     assert diff == []
 

@@ -1,13 +1,19 @@
 """The run database: the store contract and its SQLAlchemy implementation (SQLite, Postgres).
 
-Only this package (and ``migrations/env.py``) imports SQLAlchemy and Alembic.
+Only this package (and ``migrations/env.py``) imports SQLAlchemy and Alembic. Importing the
+package does not: the SQL store (:class:`SqlStore`, :func:`open_store`) is imported on first
+use, so that :func:`read_listing` (``evoplat status``) reads a database with its driver alone.
 """
 
 from __future__ import annotations
 
+import importlib
+import typing
+
 from evoplat.records import dumps
 from evoplat.store._contract import (
     TABLE_COLUMNS,
+    DeletedRows,
     FrontRow,
     GenerationRow,
     PopulationRow,
@@ -15,9 +21,9 @@ from evoplat.store._contract import (
     StoreReader,
     TableName,
 )
-from evoplat.store._schema import SchemaState, mismatch_message
-from evoplat.store._sql import SqlStore, open_store
-from evoplat.store._tables import loads
+from evoplat.store._listing import Listing, read_listing
+from evoplat.store._revision import SchemaState, mismatch_message
+from evoplat.store._rows import loads
 from evoplat.store._url import (
     DEFAULT_URL,
     ENV_VAR,
@@ -27,12 +33,18 @@ from evoplat.store._url import (
     sqlite_path,
 )
 
+# (typing.TYPE_CHECKING, not a name of its own: this package's names are its __all__.)
+if typing.TYPE_CHECKING:
+    from evoplat.store._sql import SqlStore, open_store
+
 __all__ = [
     "DEFAULT_URL",
     "ENV_VAR",
     "TABLE_COLUMNS",
+    "DeletedRows",
     "FrontRow",
     "GenerationRow",
+    "Listing",
     "PopulationRow",
     "SchemaState",
     "SqlStore",
@@ -45,6 +57,19 @@ __all__ = [
     "mask_url",
     "mismatch_message",
     "open_store",
+    "read_listing",
     "resolve_url",
     "sqlite_path",
 ]
+
+_SQL_STORE = ("SqlStore", "open_store")
+
+if not typing.TYPE_CHECKING:
+
+    def __getattr__(name: str) -> object:
+        """The SQL store's names, imported (with SQLAlchemy) on first use."""
+        if name in _SQL_STORE:
+            value = getattr(importlib.import_module("evoplat.store._sql"), name)
+            globals()[name] = value
+            return value
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

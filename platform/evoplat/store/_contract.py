@@ -14,9 +14,14 @@ Guarantees every implementation gives:
 * **Consistent reads.** :meth:`Store.snapshot` reads in one transaction, so a reader never sees
   a half-written generation, even while a run writes.
 * **Thread use.** A store may be shared by threads (each call takes its own connection).
+* **Managing experiments.** :meth:`Store.delete_experiment`, :meth:`Store.rename_experiment`
+  and :meth:`Store.requeue_runs` are each one transaction that refuses while a live driver
+  holds a run of the experiment, with the check and the change in that transaction (no claim
+  can come between them).
 
 Errors: :class:`~evoplat.errors.NotFoundError` for unknown experiments, runs or genomes;
-:class:`~evoplat.errors.InputError` for a duplicate experiment name;
+:class:`~evoplat.errors.InputError` for a duplicate experiment name, and for managing an
+experiment while a live driver holds one of its runs;
 :class:`~evoplat.errors.LeaseLostError` when the caller no longer holds a run;
 :class:`~evoplat.errors.DatabaseUnavailableError` when the database cannot be reached.
 """
@@ -74,6 +79,20 @@ class FrontRow(NamedTuple):
     position: int
     population_position: int | None
     genome_id: int
+
+
+class DeletedRows(NamedTuple):
+    """What :meth:`Store.delete_experiment` deleted: the experiment, and its rows per table
+    (a generation's row holds its population and its Pareto front)."""
+
+    experiment_id: int
+    name: str
+    runs: int
+    generations: int
+    genomes: int
+    checkpoints: int
+    lineages: int
+    failures: int
 
 
 TABLE_COLUMNS: dict[str, tuple[str, ...]] = {
@@ -153,6 +172,12 @@ class StoreReader(ABC):
     @abstractmethod
     def genome_count(self, run_ids: Sequence[int]) -> int:
         """How many genomes these runs have recorded (counted by the database)."""
+
+    @abstractmethod
+    def row_count(self, table: TableName, run_ids: Sequence[int]) -> int:
+        """How many rows :meth:`rows` gives of ``table`` for these runs, counted by the
+        database without reading them (``population`` and ``fronts`` from each generation's
+        sizes)."""
 
     @abstractmethod
     def last_fronts(self, run_ids: Sequence[int]) -> dict[int, tuple[int, list[int]]]:
@@ -249,6 +274,70 @@ class Store(StoreReader):
     @abstractmethod
     def record_failures(self, failures: Sequence[FailureRecord]) -> None:
         """Record failed evaluation attempts."""
+
+    @abstractmethod
+    def check_not_held(self, experiment_id: int, *, dead_holders: Sequence[str] = ()) -> None:
+        """Raise the error that :meth:`delete_experiment` would raise now if a live driver
+        holds a run of the experiment (a read: to refuse before asking a person to confirm).
+
+        Live: ``running`` with a lease that has not expired, by a holder not in
+        ``dead_holders`` (holders known to be dead, as for :meth:`claim_runs`' ``takeover``).
+
+        Raises:
+            NotFoundError: no such experiment.
+            InputError: a live driver holds one of its runs (the message names them).
+        """
+
+    @abstractmethod
+    def delete_experiment(
+        self, experiment_id: int, *, dead_holders: Sequence[str] = ()
+    ) -> DeletedRows:
+        """Delete an experiment with its runs and everything recorded of them (genomes,
+        generations with their populations and fronts, checkpoints, lineages, evaluation
+        failures), in one transaction.
+
+        Raises:
+            NotFoundError: no such experiment.
+            InputError: a live driver holds one of its runs (see :meth:`check_not_held`);
+                nothing is deleted.
+        """
+
+    @abstractmethod
+    def rename_experiment(
+        self, experiment_id: int, name: str, *, dead_holders: Sequence[str] = ()
+    ) -> ExperimentRecord:
+        """Rename an experiment, in one transaction: its stored job and its runs' parameters
+        then say the new name, as if the job had been submitted under it. Renaming to its
+        own name changes nothing.
+
+        Raises:
+            NotFoundError: no such experiment.
+            ExperimentExistsError: another experiment has that name.
+            InputError: the name is not one a job could give (empty, too long, control
+                characters, all digits), or a live driver holds one of its runs.
+        """
+
+    @abstractmethod
+    def requeue_runs(
+        self,
+        experiment_id: int,
+        statuses: Sequence[str] = ("failed",),
+        *,
+        dead_holders: Sequence[str] = (),
+    ) -> list[RunRecord]:
+        """Put the experiment's runs with one of ``statuses`` (``failed``, ``interrupted``)
+        back in the queue, in one transaction; returns them, now ``queued``.
+
+        Their error, end time and lease are cleared. A driver that claims such a run
+        continues it from its last checkpoint (or starts it again if it has none), so that its
+        results are those of a run that never stopped. With ``interrupted``, ``running`` runs
+        whose driver is gone (lease expired, or holder in ``dead_holders``) count as
+        interrupted.
+
+        Raises:
+            NotFoundError: no such experiment.
+            InputError: a live driver holds one of its runs; nothing is changed.
+        """
 
     @abstractmethod
     def close(self) -> None:

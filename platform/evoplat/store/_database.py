@@ -10,7 +10,6 @@ the lock instead of failing. Postgres: snapshots read at ``REPEATABLE READ``.
 
 from __future__ import annotations
 
-import logging
 import sqlite3
 import threading
 import time
@@ -24,26 +23,21 @@ from sqlalchemy.pool import QueuePool
 
 from evoplat._process import process_tag, this_process
 from evoplat.errors import DatabaseUnavailableError, StoreError
-from evoplat.store._errors import first_line, session_ended_by_server
+from evoplat.store._errors import first_line
+from evoplat.store._session import (
+    CONNECT_TIMEOUT,
+    RETRY_SECONDS,
+    check_clock_skew,
+    retry_lost,
+    session_name,
+)
 from evoplat.store._sqlite_files import access_problem, sqlite_reader_uri
 from evoplat.store._url import mask_url, sqlite_path
 
-log = logging.getLogger(__name__)
-
 _T = TypeVar("_T")
 
-RETRY_SECONDS = 60.0
-"""How long a Postgres store keeps trying an operation whose connection was lost (a
-terminated session, a restarting server) before it gives up with the database error."""
-
-_SESSION_PREFIX = "evoplat "
-"""Postgres ``application_name`` of evoplat's sessions: this prefix and the process's tag."""
-
-
-def session_name(tag: str) -> str:
-    """The ``application_name`` of the sessions of the process ``tag`` (at most 63 bytes)."""
-    return (_SESSION_PREFIX + tag).encode()[:63].decode(errors="ignore")
-
+# The Postgres session's name and connect timeout, the clock-skew warning and the retry loop
+# are in _session (no SQLAlchemy: the listing reader uses them too).
 
 _IDLE_WRITE_TIMEOUT = "SET LOCAL idle_in_transaction_session_timeout = '15s'"
 """Postgres ends a write transaction (other than a generation's: a pipeline, to which the
@@ -55,9 +49,6 @@ never idle for long."""
 
 _SERVER_CLOCK = "SELECT date_part('epoch', clock_timestamp())"
 """Postgres: the server's clock, in seconds since the epoch (a double)."""
-
-_CLOCK_SKEW_WARNING = 5.0
-"""Seconds by which this host's clock may differ from the database server's unremarked."""
 
 
 class Database:
@@ -119,18 +110,7 @@ class Database:
             return operation()
         self._retrying.active = True
         try:
-            deadline = time.monotonic() + self.retry_seconds
-            pause = 0.05
-            while True:
-                try:
-                    return operation()
-                except DatabaseUnavailableError as exc:
-                    reached = self._reached or session_ended_by_server(exc)
-                    if not reached or time.monotonic() + pause > deadline:
-                        raise
-                    log.warning("%s; trying again in %.2f s", exc, pause)
-                time.sleep(pause)
-                pause = min(2 * pause, 2.0)
+            return retry_lost(operation, reached=lambda: self._reached, seconds=self.retry_seconds)
         finally:
             self._retrying.active = False
 
@@ -148,14 +128,7 @@ class Database:
         now = self.retry(read_clock)
         if not self._clock_checked:
             self._clock_checked = True
-            skew = time.time() - now
-            if abs(skew) > _CLOCK_SKEW_WARNING:
-                log.warning(
-                    "this host's clock is %.0f s %s the database server's; leases are judged "
-                    "by the server's clock, but times shown from this host are off",
-                    abs(skew),
-                    "ahead of" if skew > 0 else "behind",
-                )
+            check_clock_skew(now)
         return now
 
     def now(self, conn: Connection) -> float:
@@ -211,7 +184,7 @@ class Database:
             # The tag names this process as a lease owner does (host:pid:start), so that a
             # driver taking over an expired lease can end the sessions of a hung holder.
             connect_args={
-                "connect_timeout": 10,
+                "connect_timeout": CONNECT_TIMEOUT,
                 "application_name": session_name(process_tag(*this_process())),
             },
         )

@@ -16,8 +16,9 @@ from evoplat._process import tag_of_owner
 from evoplat.errors import LeaseLostError
 from evoplat.records import RunRecord
 from evoplat.store import _tables as tables
-from evoplat.store._database import Database, session_name
+from evoplat.store._database import Database
 from evoplat.store._reader import SnapshotReader
+from evoplat.store._session import session_name
 
 log = logging.getLogger(__name__)
 

@@ -1,5 +1,6 @@
-"""ORM models: private to the SQL store. The schema itself comes only from Alembic migrations;
-``tests/store/test_migrations.py`` checks that these models and the migrations agree.
+"""The tables (SQLAlchemy Core): private to the SQL store. The schema itself comes only from
+Alembic migrations; ``tests/store/test_migrations.py`` checks that these tables and the
+migrations agree.
 
 JSON values are stored as text written by :mod:`json` (exact float round trip on every
 backend); genomes as the family's compact bytes; population and front membership as JSON
@@ -10,9 +11,12 @@ seconds (float) from the writer's clock.
 
 from __future__ import annotations
 
+from typing import Any
+
 from sqlalchemy import (
     BigInteger,
     CheckConstraint,
+    Column,
     Double,
     ForeignKey,
     Index,
@@ -20,9 +24,12 @@ from sqlalchemy import (
     LargeBinary,
     MetaData,
     String,
+    Table,
     Text,
 )
-from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
+
+# Core tables, not ORM classes: the store writes and reads with Core statements only, and
+# importing sqlalchemy.orm would add about a tenth of a second to every command's start.
 
 NAMING = {
     "ix": "ix_%(table_name)s_%(column_0_name)s",
@@ -32,121 +39,124 @@ NAMING = {
     "pk": "pk_%(table_name)s",
 }
 
-
-class Base(DeclarativeBase):
-    metadata = MetaData(naming_convention=NAMING)
+metadata = MetaData(naming_convention=NAMING)
 
 
-class Experiment(Base):
-    __tablename__ = "experiments"
-
-    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
-    name: Mapped[str] = mapped_column(String(200), unique=True)
-    spec: Mapped[str] = mapped_column(Text)
-    job_file: Mapped[str | None] = mapped_column(Text)
-    code_version: Mapped[str] = mapped_column(String(100))
-    seed: Mapped[int] = mapped_column(BigInteger)
-    created_at: Mapped[float] = mapped_column(Double)
+def _required(name: str, *args: Any, **kwargs: Any) -> Column[Any]:
+    """A NOT NULL column (what an ORM ``Mapped[int]`` declares)."""
+    return Column(name, *args, nullable=False, **kwargs)
 
 
-class Run(Base):
-    __tablename__ = "runs"
-    __table_args__ = (
-        CheckConstraint(
-            "status IN ('queued', 'running', 'interrupted', 'finished', 'failed')",
-            name="status",
-        ),
-        Index("ix_runs_experiment_id", "experiment_id"),
-        Index("ix_runs_status", "status"),
-    )
-
-    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
-    experiment_id: Mapped[int] = mapped_column(ForeignKey("experiments.id"))
-    point_index: Mapped[int] = mapped_column(Integer)
-    replicate: Mapped[int] = mapped_column(Integer)
-    seed: Mapped[int] = mapped_column(BigInteger)
-    params: Mapped[str] = mapped_column(Text)
-    point: Mapped[str] = mapped_column(Text)
-    status: Mapped[str] = mapped_column(String(16))
-    generation: Mapped[int | None] = mapped_column(Integer)
-    generations: Mapped[int] = mapped_column(Integer)
-    lease_owner: Mapped[str | None] = mapped_column(String(200))
-    lease_expires_at: Mapped[float | None] = mapped_column(Double)
-    heartbeat_at: Mapped[float | None] = mapped_column(Double)
-    started_at: Mapped[float | None] = mapped_column(Double)
-    finished_at: Mapped[float | None] = mapped_column(Double)
-    error: Mapped[str | None] = mapped_column(Text)
-    created_at: Mapped[float] = mapped_column(Double)
+def _optional(name: str, *args: Any) -> Column[Any]:
+    """A nullable column (``Mapped[int | None]``)."""
+    return Column(name, *args, nullable=True)
 
 
-class Genome(Base):
-    __tablename__ = "genomes"
+experiments = Table(
+    "experiments",
+    metadata,
+    _required("id", Integer, primary_key=True, autoincrement=True),
+    _required("name", String(200), unique=True),
+    _required("spec", Text),
+    _optional("job_file", Text),
+    _required("code_version", String(100)),
+    _required("seed", BigInteger),
+    _required("created_at", Double),
+)
 
-    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id"), primary_key=True)
-    genome_id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=False)
-    local_id: Mapped[int] = mapped_column(BigInteger)
-    parent_id: Mapped[int | None] = mapped_column(Integer)
-    lineage_id: Mapped[int | None] = mapped_column(Integer)
-    birth_generation: Mapped[int] = mapped_column(Integer)
-    operator: Mapped[str] = mapped_column(String(64))
-    data: Mapped[bytes] = mapped_column(LargeBinary)
-    metrics: Mapped[str] = mapped_column(Text)
+runs = Table(
+    "runs",
+    metadata,
+    _required("id", Integer, primary_key=True, autoincrement=True),
+    _required("experiment_id", Integer, ForeignKey("experiments.id")),
+    _required("point_index", Integer),
+    _required("replicate", Integer),
+    _required("seed", BigInteger),
+    _required("params", Text),
+    _required("point", Text),
+    _required("status", String(16)),
+    _optional("generation", Integer),
+    _required("generations", Integer),
+    _optional("lease_owner", String(200)),
+    _optional("lease_expires_at", Double),
+    _optional("heartbeat_at", Double),
+    _optional("started_at", Double),
+    _optional("finished_at", Double),
+    _optional("error", Text),
+    _required("created_at", Double),
+    CheckConstraint(
+        "status IN ('queued', 'running', 'interrupted', 'finished', 'failed')", name="status"
+    ),
+    Index("ix_runs_experiment_id", "experiment_id"),
+    Index("ix_runs_status", "status"),
+)
 
+genomes = Table(
+    "genomes",
+    metadata,
+    _required("run_id", Integer, ForeignKey("runs.id"), primary_key=True),
+    _required("genome_id", Integer, primary_key=True, autoincrement=False),
+    _required("local_id", BigInteger),
+    _optional("parent_id", Integer),
+    _optional("lineage_id", Integer),
+    _required("birth_generation", Integer),
+    _required("operator", String(64)),
+    _required("data", LargeBinary),
+    _required("metrics", Text),
+)
 
-class Generation(Base):
-    """One row per generation. ``population`` and ``front`` are JSON arrays of genome ids in
-    population order and front order; the views ``population`` and ``fronts`` (made by the
-    migration) expand them into one row per member for SQL queries."""
+generations = Table(
+    "generations",
+    metadata,
+    _required("run_id", Integer, ForeignKey("runs.id"), primary_key=True),
+    _required("generation", Integer, primary_key=True, autoincrement=False),
+    _required("population_size", Integer),
+    _required("front_size", Integer),
+    _required("children", Integer),
+    _required("best_genome_id", Integer),
+    _required("summary", Text),
+    _required("population", Text),
+    _required("front", Text),
+    _required("recorded_at", Double),
+)
+"""One row per generation. ``population`` and ``front`` are JSON arrays of genome ids in
+population order and front order; the views ``population`` and ``fronts`` (made by the
+migration) expand them into one row per member for SQL queries."""
 
-    __tablename__ = "generations"
+checkpoints = Table(
+    "checkpoints",
+    metadata,
+    _required("run_id", Integer, ForeignKey("runs.id"), primary_key=True),
+    _required("generation", Integer),
+    _required("state", Text),
+)
+"""The latest checkpoint of each run (written with the generation it belongs to)."""
 
-    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id"), primary_key=True)
-    generation: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=False)
-    population_size: Mapped[int] = mapped_column(Integer)
-    front_size: Mapped[int] = mapped_column(Integer)
-    children: Mapped[int] = mapped_column(Integer)
-    best_genome_id: Mapped[int] = mapped_column(Integer)
-    summary: Mapped[str] = mapped_column(Text)
-    population: Mapped[str] = mapped_column(Text)
-    front: Mapped[str] = mapped_column(Text)
-    recorded_at: Mapped[float] = mapped_column(Double)
+lineages = Table(
+    "lineages",
+    metadata,
+    _required("run_id", Integer, ForeignKey("runs.id"), primary_key=True),
+    _required("lineage_id", Integer, primary_key=True, autoincrement=False),
+    _required("born_generation", Integer),
+    _optional("ended_generation", Integer),
+    _optional("parent_lineage_id", Integer),
+    _required("origin", String(64)),
+    _required("data", Text),
+)
+"""The lineages of runs whose algorithm keeps them (scaffolding meta-evolution): written
+when a lineage is born and again when it is discarded, in that generation's transaction.
+``data`` is JSON (e.g. ``{"coefficients": [...]}``)."""
 
-
-class CheckpointRow(Base):
-    """The latest checkpoint of each run (written with the generation it belongs to)."""
-
-    __tablename__ = "checkpoints"
-
-    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id"), primary_key=True)
-    generation: Mapped[int] = mapped_column(Integer)
-    state: Mapped[str] = mapped_column(Text)
-
-
-class Lineage(Base):
-    """The lineages of runs whose algorithm keeps them (scaffolding meta-evolution): written
-    when a lineage is born and again when it is discarded, in that generation's transaction.
-    ``data`` is JSON (e.g. ``{"coefficients": [...]}``)."""
-
-    __tablename__ = "lineages"
-
-    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id"), primary_key=True)
-    lineage_id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=False)
-    born_generation: Mapped[int] = mapped_column(Integer)
-    ended_generation: Mapped[int | None] = mapped_column(Integer)
-    parent_lineage_id: Mapped[int | None] = mapped_column(Integer)
-    origin: Mapped[str] = mapped_column(String(64))
-    data: Mapped[str] = mapped_column(Text)
-
-
-class EvaluationFailure(Base):
-    __tablename__ = "evaluation_failures"
-    __table_args__ = (Index("ix_evaluation_failures_run_id", "run_id"),)
-
-    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
-    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id"))
-    generation: Mapped[int | None] = mapped_column(Integer)
-    genome_id: Mapped[int | None] = mapped_column(Integer)
-    attempt: Mapped[int] = mapped_column(Integer)
-    worker: Mapped[str] = mapped_column(Text)
-    error: Mapped[str] = mapped_column(Text)
-    created_at: Mapped[float] = mapped_column(Double)
+failures = Table(
+    "evaluation_failures",
+    metadata,
+    _required("id", Integer, primary_key=True, autoincrement=True),
+    _required("run_id", Integer, ForeignKey("runs.id")),
+    _optional("generation", Integer),
+    _optional("genome_id", Integer),
+    _required("attempt", Integer),
+    _required("worker", Text),
+    _required("error", Text),
+    _required("created_at", Double),
+    Index("ix_evaluation_failures_run_id", "run_id"),
+)

@@ -18,7 +18,7 @@ from evoplat.store._contract import (
     StoreReader,
     TableName,
 )
-from evoplat.store._tables import is_row_id, loads
+from evoplat.store._rows import experiment_of_row, find_experiment, is_row_id, loads, run_of_row
 
 _ROW_BATCH = 5000
 
@@ -40,16 +40,11 @@ class SnapshotReader(StoreReader):
 
     def experiment(self, ref: str | int) -> ExperimentRecord:
         col = tables.experiments.c
-        # An id is ASCII digits ("²" is a name) that fit the column; a name may be digits too.
-        digits = isinstance(ref, str) and ref.isascii() and ref.isdigit()
-        as_id = int(ref) if isinstance(ref, int) or digits else None
-        row = None
-        if as_id is not None and is_row_id(as_id):
-            row = self._conn.execute(select(tables.experiments).where(col.id == as_id)).first()
-        if row is None and isinstance(ref, str):
-            row = self._conn.execute(select(tables.experiments).where(col.name == ref)).first()
-        if row is None:
-            raise NotFoundError(f"no experiment {ref!r} (see: evoplat status)")
+        row = find_experiment(
+            ref,
+            lambda i: self._conn.execute(select(tables.experiments).where(col.id == i)).first(),
+            lambda n: self._conn.execute(select(tables.experiments).where(col.name == n)).first(),
+        )
         return self._experiment(row)
 
     def experiments(self) -> list[ExperimentRecord]:
@@ -67,16 +62,7 @@ class SnapshotReader(StoreReader):
                 .group_by(tables.runs.c.status)
             )
         }
-        return ExperimentRecord(
-            id=row.id,
-            name=row.name,
-            spec=loads(row.spec),
-            job_file=row.job_file,
-            code_version=row.code_version,
-            seed=row.seed,
-            created_at=row.created_at,
-            run_counts=counts,
-        )
+        return experiment_of_row(row._mapping, counts)
 
     def _run_query(self) -> Any:
         return (
@@ -104,11 +90,11 @@ class SnapshotReader(StoreReader):
             query = query.where(tables.runs.c.experiment_id == experiment_id)
         if statuses is not None:
             query = query.where(tables.runs.c.status.in_(list(statuses)))
-        return [run_of_row(r) for r in self._conn.execute(query)]
+        return [run_of_row(r._mapping) for r in self._conn.execute(query)]
 
     def runs_by_ids(self, ids: Sequence[int]) -> list[RunRecord]:
         query = self._run_query().where(tables.runs.c.id.in_(list(ids)))
-        return [run_of_row(r) for r in self._conn.execute(query)]
+        return [run_of_row(r._mapping) for r in self._conn.execute(query)]
 
     def run(self, run_id: int) -> RunRecord:
         found = self.runs_by_ids([run_id]) if is_row_id(run_id) else []
@@ -158,6 +144,23 @@ class SnapshotReader(StoreReader):
             query = select(func.count()).where(
                 tables.genomes.c.run_id.in_(ids[start : start + 500])
             )
+            total += int(self._conn.execute(query).scalar_one())
+        return total
+
+    def row_count(self, table: TableName, run_ids: Sequence[int]) -> int:
+        counted: Any
+        if table in ("population", "fronts"):
+            g = tables.generations.c
+            size = g.population_size if table == "population" else g.front_size
+            source, counted = tables.generations, func.coalesce(func.sum(size), 0)
+        elif table in _STREAMED:
+            source, counted = _STREAMED[table][0], func.count()
+        else:
+            raise ValueError(f"unknown table {table!r}")
+        ids = [i for i in run_ids if is_row_id(i)]
+        total = 0
+        for start in range(0, len(ids), 500):
+            query = select(counted).where(source.c.run_id.in_(ids[start : start + 500]))
             total += int(self._conn.execute(query).scalar_one())
         return total
 
@@ -278,27 +281,4 @@ def genome_of_row(row: Any) -> GenomeRecord:
         operator=row.operator,
         data=bytes(row.data),
         metrics=loads(row.metrics),
-    )
-
-
-def run_of_row(row: Any) -> RunRecord:
-    return RunRecord(
-        id=row.id,
-        experiment_id=row.experiment_id,
-        experiment=row.experiment_name,
-        point_index=row.point_index,
-        replicate=row.replicate,
-        seed=row.seed,
-        params=loads(row.params),
-        point=loads(row.point),
-        status=row.status,
-        generation=row.generation,
-        generations=row.generations,
-        lease_owner=row.lease_owner,
-        lease_expires_at=row.lease_expires_at,
-        heartbeat_at=row.heartbeat_at,
-        started_at=row.started_at,
-        finished_at=row.finished_at,
-        error=row.error,
-        summary=loads(row.summary),
     )

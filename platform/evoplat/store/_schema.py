@@ -3,19 +3,38 @@
 from __future__ import annotations
 
 import importlib.util
-from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from alembic import command
-from alembic.config import Config
-from alembic.runtime.migration import MigrationContext
-from alembic.script import ScriptDirectory
-from sqlalchemy import Connection, inspect
+from sqlalchemy import Connection, inspect, text
 from sqlalchemy.exc import DBAPIError, OperationalError
 
-from evoplat._shell import shell_quote
 from evoplat.errors import SchemaMismatchError, StoreError
+from evoplat.store._revision import HEAD_REVISION, SchemaState, mismatch_message, schema_state_of
 from evoplat.store._url import mask_url
+
+if TYPE_CHECKING:
+    from alembic.config import Config
+
+# Alembic is imported only to upgrade a database or to name a revision this code does not
+# expect: opening a database at the head revision (every command) reads the revision with one
+# query, which keeps `evoplat status` fast (importing Alembic takes about 0.3 s). The revision
+# expected, and the messages about another, are in _revision (no SQLAlchemy: the listing
+# reader uses them too).
+
+__all__ = [
+    "HEAD_REVISION",
+    "SchemaState",
+    "alembic_config",
+    "alembic_head",
+    "head_revision",
+    "known_revision",
+    "lock_schema",
+    "migrations_dir",
+    "mismatch_message",
+    "schema_state",
+    "upgrade",
+]
 
 
 def migrations_dir() -> Path:
@@ -28,6 +47,8 @@ def migrations_dir() -> Path:
 
 def alembic_config(connection: Connection | None = None) -> Config:
     """An Alembic configuration built in code (no alembic.ini)."""
+    from alembic.config import Config
+
     cfg = Config()
     cfg.set_main_option("script_location", str(migrations_dir()))
     if connection is not None:
@@ -37,29 +58,24 @@ def alembic_config(connection: Connection | None = None) -> Config:
 
 def head_revision() -> str:
     """The revision this evoplat's code expects."""
-    head = ScriptDirectory.from_config(alembic_config()).get_current_head()
-    assert head is not None
-    return head
+    return HEAD_REVISION
 
 
-@dataclass(frozen=True)
-class SchemaState:
-    """Where a database stands: its revision (``None`` if it has none) and whether it is empty."""
+def alembic_head() -> str | None:
+    """The head revision as Alembic reads it from the migration scripts."""
+    from alembic.script import ScriptDirectory
 
-    current: str | None
-    head: str
-    empty: bool
-
-    @property
-    def up_to_date(self) -> bool:
-        return self.current == self.head
+    return ScriptDirectory.from_config(alembic_config()).get_current_head()
 
 
 def schema_state(connection: Connection) -> SchemaState:
     """Read the database's revision without changing anything."""
-    current = MigrationContext.configure(connection).get_current_revision()
     tables = set(inspect(connection).get_table_names())
-    return SchemaState(current=current, head=head_revision(), empty=not tables)
+    versions: list[object] = []
+    if "alembic_version" in tables:
+        query = text("SELECT version_num FROM alembic_version")
+        versions = list(connection.execute(query).scalars())
+    return schema_state_of(tables, versions)
 
 
 _SCHEMA_LOCK = 0x65766F706C6174  # "evoplat"
@@ -74,6 +90,8 @@ def lock_schema(connection: Connection) -> None:
 
 def known_revision(revision: str) -> bool:
     """Whether this evoplat's migrations include ``revision``."""
+    from alembic.script import ScriptDirectory
+
     script = ScriptDirectory.from_config(alembic_config())
     return any(rev.revision == revision for rev in script.walk_revisions())
 
@@ -85,6 +103,8 @@ def upgrade(connection: Connection) -> None:
         StoreError: the database refused a migration (e.g. a Postgres ``search_path`` that
             names no existing schema, or a user who may not create tables), in one line.
     """
+    from alembic import command
+
     try:
         command.upgrade(alembic_config(connection), "head")
     except OperationalError:
@@ -96,24 +116,3 @@ def upgrade(connection: Connection) -> None:
         raise StoreError(
             f"database {url}: cannot create or upgrade the evoplat schema: {reason}"
         ) from None
-
-
-def mismatch_message(state: SchemaState, masked_url: str) -> str:
-    """One line that says what is wrong with the revision and what to run."""
-    db = f"--db {shell_quote(masked_url, always=True)}"
-    if state.current is None:
-        if state.empty:
-            return f"database {masked_url} has no evoplat schema yet; run: evoplat db upgrade {db}"
-        return (
-            f"database {masked_url} has tables but no evoplat schema revision; "
-            "it is not an evoplat database (use another --db)"
-        )
-    if known_revision(state.current):
-        return (
-            f"database {masked_url} is at schema revision {state.current}, this evoplat needs "
-            f"{state.head}; run: evoplat db upgrade {db}"
-        )
-    return (
-        f"database {masked_url} is at schema revision {state.current}, which is newer than "
-        f"this evoplat knows ({state.head}); upgrade evoplat to use it"
-    )

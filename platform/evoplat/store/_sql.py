@@ -1,7 +1,8 @@
 """The SQLAlchemy store, for SQLite (the default) and Postgres: the :class:`Store` contract on
 its parts - the connections (:mod:`._database`), the leases (:mod:`._leases`), the generation
-write (:mod:`._generation_write`) and the reader (:mod:`._reader`) - plus the schema and the
-experiments. Every operation of a Postgres store is tried again while its connection is lost.
+write (:mod:`._generation_write`), the reader (:mod:`._reader`) and the managing of experiments
+(:mod:`._admin`) - plus the schema and the experiments. Every operation of a Postgres store is
+tried again while its connection is lost.
 """
 
 from __future__ import annotations
@@ -11,15 +12,12 @@ import logging
 import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
-from pathlib import Path
 from typing import Concatenate, ParamSpec, TypeVar
 
 from sqlalchemy.exc import IntegrityError, OperationalError, SQLAlchemyError
 
 from evoplat.errors import (
     ExperimentExistsError,
-    InputError,
-    NotFoundError,
     SchemaMismatchError,
 )
 from evoplat.records import (
@@ -33,7 +31,8 @@ from evoplat.records import (
     dumps,
 )
 from evoplat.store import _tables as tables
-from evoplat.store._contract import GenerationRow, Store, StoreReader, TableName
+from evoplat.store._admin import Admin
+from evoplat.store._contract import DeletedRows, GenerationRow, Store, StoreReader, TableName
 from evoplat.store._database import Database
 from evoplat.store._generation_write import GenerationWriter
 from evoplat.store._leases import Leases
@@ -45,6 +44,7 @@ from evoplat.store._schema import (
     schema_state,
     upgrade,
 )
+from evoplat.store._sqlite_files import check_sqlite_file
 from evoplat.store._url import resolve_url, sqlite_path
 
 log = logging.getLogger(__name__)
@@ -90,12 +90,8 @@ def open_store(
     """
     url = resolve_url(db)
     path = sqlite_path(url)
-    if path is not None and Path(path).is_dir():
-        raise InputError(f"--db {path}: a directory, not a SQLite file (give the file's path)")
-    if (read_only or not initialize) and path is not None and not Path(path).exists():
-        raise NotFoundError(
-            f"no database at {path} (evoplat run or evoplat submit creates one; or give --db)"
-        )
+    if path is not None:
+        check_sqlite_file(path, must_exist=read_only or not initialize)
     store = SqlStore(url, read_only=read_only)
     try:
         store.retry(lambda: store.check_schema(initialize=initialize and not read_only))
@@ -119,6 +115,7 @@ class SqlStore(Store):
         self._db = Database(url, read_only=read_only)
         self._leases = Leases(self._db)
         self._writer = GenerationWriter(self._db, self._leases)
+        self._admin = Admin(self._db)
         self.url = self._db.url
 
     @property
@@ -269,6 +266,11 @@ class SqlStore(Store):
             return r.genome_count(run_ids)
 
     @_retried
+    def row_count(self, table: TableName, run_ids: Sequence[int]) -> int:
+        with self.snapshot() as r:
+            return r.row_count(table, run_ids)
+
+    @_retried
     def last_fronts(self, run_ids: Sequence[int]) -> dict[int, tuple[int, list[int]]]:
         with self.snapshot() as r:
             return r.last_fronts(run_ids)
@@ -378,3 +380,27 @@ class SqlStore(Store):
 
     def record_failures(self, failures: Sequence[FailureRecord]) -> None:
         self._writer.failures(failures)
+
+    # -- managing experiments (each tries itself again: see Admin) ----------------------------
+
+    def check_not_held(self, experiment_id: int, *, dead_holders: Sequence[str] = ()) -> None:
+        self._admin.check_not_held(experiment_id, dead_holders)
+
+    def delete_experiment(
+        self, experiment_id: int, *, dead_holders: Sequence[str] = ()
+    ) -> DeletedRows:
+        return self._admin.delete(experiment_id, dead_holders)
+
+    def rename_experiment(
+        self, experiment_id: int, name: str, *, dead_holders: Sequence[str] = ()
+    ) -> ExperimentRecord:
+        return self._admin.rename(experiment_id, name, dead_holders)
+
+    def requeue_runs(
+        self,
+        experiment_id: int,
+        statuses: Sequence[str] = ("failed",),
+        *,
+        dead_holders: Sequence[str] = (),
+    ) -> list[RunRecord]:
+        return self._admin.requeue(experiment_id, statuses, dead_holders)

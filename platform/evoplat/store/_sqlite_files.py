@@ -6,15 +6,32 @@ import logging
 import os
 import sqlite3
 from contextlib import closing
+from pathlib import Path
 from urllib.parse import quote
 
-from evoplat.errors import DatabaseUnavailableError, NotFoundError
+from evoplat.errors import DatabaseUnavailableError, InputError, NotFoundError
 from evoplat.store._errors import first_line
 
 log = logging.getLogger("evoplat.store._sql")
 
 _IMMUTABLE_NOTED: set[str] = set()
 """The SQLite files this process has said it opened immutable (it says so once per file)."""
+
+
+def check_sqlite_file(path: str, *, must_exist: bool) -> None:
+    """Refuse the SQLite path ``path`` of a ``--db`` when it names a directory, or nothing and
+    the command may not create the database (``must_exist``), before anything is opened.
+
+    Raises:
+        InputError: a directory.
+        NotFoundError: no file, and ``must_exist``.
+    """
+    if Path(path).is_dir():
+        raise InputError(f"--db {path}: a directory, not a SQLite file (give the file's path)")
+    if must_exist and not Path(path).exists():
+        raise NotFoundError(
+            f"no database at {path} (evoplat run or evoplat submit creates one; or give --db)"
+        )
 
 
 def _writable(path: str) -> bool:

@@ -1,16 +1,22 @@
-"""Database URLs: the default, the environment variable, and masking passwords."""
+"""Database URLs: the default, the environment variable, and masking passwords.
+
+SQLAlchemy parses URLs here, imported by the functions that parse one: masking a password and
+:func:`plain_url` need none, so that the listing reader (``evoplat status``) starts without it.
+"""
 
 from __future__ import annotations
 
 import contextlib
 import os
 import re
-from urllib.parse import quote, quote_plus
-
-from sqlalchemy.engine import URL, make_url
-from sqlalchemy.exc import ArgumentError
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+from urllib.parse import parse_qsl, quote, quote_plus
 
 from evoplat.errors import InputError
+
+if TYPE_CHECKING:
+    from sqlalchemy.engine import URL
 
 DEFAULT_URL = "sqlite:///evoplat.db"
 """Where results go without ``--db`` or ``EVOPLAT_DB``: a SQLite file in the working directory."""
@@ -32,6 +38,9 @@ _USAGE = "use sqlite:///FILE or postgresql+psycopg://USER@HOST/DB"
 
 def _parse(url: str) -> URL:
     """``make_url``, with every parse failure as one :class:`InputError`."""
+    from sqlalchemy.engine import make_url
+    from sqlalchemy.exc import ArgumentError
+
     try:
         return make_url(url)
     except (ArgumentError, ValueError) as exc:
@@ -58,6 +67,10 @@ def resolve_url(db: str | None) -> str:
             f"--db: {mask_url(url)} looks malformed: more than one @ (percent-encode an @ in "
             "a user name, password or query value as %40)"
         )
+    scheme, sep, rest = url.partition("://")
+    if scheme == "postgres" or scheme.startswith("postgres+"):
+        # Heroku's, libpq's and many tools' spelling of postgresql:// (SQLAlchemy refuses it).
+        url = "postgresql" + scheme.removeprefix("postgres") + sep + rest
     parsed = _parse(url)
     backend = parsed.get_backend_name()
     if backend not in _DRIVERS:
@@ -128,6 +141,9 @@ def mask_secrets(text: str, url: str | None = None) -> str:
     """``text`` with the password of ``url`` (as given, or percent-decoded), the password of
     every URL in it and every ``password=`` query value replaced by ``***``: for messages
     that quote something evoplat did not write itself, such as a driver's error text."""
+    from sqlalchemy.engine import make_url
+    from sqlalchemy.exc import ArgumentError
+
     secrets: set[str] = set()
     if url:
         end = _credentials_end(url)
@@ -148,7 +164,82 @@ def mask_secrets(text: str, url: str | None = None) -> str:
 
 def sqlite_path(url: str) -> str | None:
     """The file of a SQLite URL (``None`` for other databases or in-memory SQLite)."""
+    from sqlalchemy.engine import make_url
+
     parsed = make_url(url)
     if parsed.get_backend_name() != "sqlite" or parsed.database in (None, "", ":memory:"):
         return None
     return parsed.database
+
+
+@dataclass(frozen=True)
+class PlainUrl:
+    """A database URL taken apart without SQLAlchemy (see :func:`plain_url`).
+
+    Attributes:
+        url: what :func:`resolve_url` gives for it.
+        sqlite_path: SQLite: the file (what :func:`sqlite_path` gives); ``None`` for Postgres.
+        connect_args: Postgres: the keyword arguments of ``psycopg.connect``, as SQLAlchemy's
+            psycopg dialect makes them from the URL (host, port, user, password, dbname, then
+            the query's parameters).
+    """
+
+    url: str
+    sqlite_path: str | None = None
+    connect_args: dict[str, str | int] = field(default_factory=dict)
+
+
+_PLAIN = "[A-Za-z0-9_.~-]"
+"""What ``urllib.parse.quote`` leaves alone: a part made of these reads the same before and
+after SQLAlchemy's unquoting and rendering."""
+
+_PLAIN_POSTGRES = re.compile(
+    rf"(?:(?P<user>{_PLAIN}+)(?::(?P<password>{_PLAIN}*))?@)?"
+    rf"(?P<host>{_PLAIN}*)(?::(?P<port>[1-9][0-9]{{0,4}}))?"
+    rf"(?:/(?P<database>{_PLAIN}*))?"
+    r"(?:\?(?P<query>[A-Za-z0-9_.~%=&-]*))?"
+)
+"""What follows ``postgresql://`` in a plain URL (tests/store/test_listing.py checks that
+:func:`resolve_url` and SQLAlchemy read each such URL as :func:`plain_url` does)."""
+
+
+def plain_url(db: str | None) -> PlainUrl | None:
+    """:func:`resolve_url`'s URL for ``db``, and what a driver connects with, for the URLs
+    that need no SQLAlchemy to take apart; ``None`` for any other, which
+    :func:`resolve_url` judges.
+
+    Plain are: a SQLite file (a path, or ``sqlite:///PATH``) whose path holds no ``?``,
+    ``%`` or ``@``; a Postgres URL whose user, password, host and database hold only letters,
+    digits and ``_.~-``, with a query string (of such characters and ``%XX``, and neither
+    ``host`` nor ``port`` nor a parameter given twice) only when the psycopg driver is named.
+    """
+    url = db or os.environ.get(ENV_VAR) or DEFAULT_URL
+    if "://" not in url:
+        url = "sqlite:///" + url
+    scheme, _, rest = url.partition("://")
+    if scheme in ("sqlite", "sqlite+pysqlite"):
+        path = rest[1:]
+        if not rest.startswith("/") or path in ("", ":memory:") or any(c in path for c in "?%@"):
+            return None
+        return PlainUrl(url, sqlite_path=path)
+    if scheme not in ("postgresql", "postgresql+psycopg", "postgres", "postgres+psycopg"):
+        return None
+    found = _PLAIN_POSTGRES.fullmatch(rest)
+    if found is None or (found["query"] is not None and "+" not in scheme):
+        return None  # (resolve_url renders a URL without a driver again, query and all)
+    query = parse_qsl(found["query"] or "")  # as SQLAlchemy reads it
+    names = [name for name, _value in query]
+    if len(set(names)) < len(names) or {"host", "port"} & set(names):
+        return None  # SQLAlchemy makes lists of these, or several hosts
+    args: dict[str, str | int] = {
+        name: value
+        for name, value in (
+            ("host", found["host"]),
+            ("port", int(found["port"] or 0)),
+            ("user", found["user"]),
+            ("password", found["password"]),
+            ("dbname", found["database"]),
+        )
+        if value  # SQLAlchemy leaves out what is empty
+    }
+    return PlainUrl("postgresql+psycopg://" + rest, connect_args=args | dict(query))
