@@ -154,3 +154,20 @@ def test_readme_quick_start_is_two_commands_and_ci_runs_the_test_one() -> None:
     commands = [line.split("#")[0].strip() for line in block.strip().splitlines()]
     assert commands == ["make demo", "make test"]
     assert "make test" in (ROOT / ".ci" / "run").read_text()
+
+
+def test_the_runtime_lock_pins_what_running_needs_as_the_full_lock_does() -> None:
+    """`make demo` installs requirements-run.lock: every runtime dependency of evoplat
+    (recursively), pinned as in requirements.lock, and none of the dev tools."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("runtime_lock", ROOT / ".ci/runtime-lock.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    full = (ROOT / "requirements.lock").read_text().splitlines()
+    run = (ROOT / "requirements-run.lock").read_text().splitlines()
+    assert set(run) <= set(full)
+    pinned = {module._key(line.split("==")[0]) for line in run}
+    assert pinned == module.runtime_closure()
+    assert not pinned & {"pytest", "mypy", "ruff", "playwright", "hypothesis"}

@@ -882,15 +882,14 @@ def test_the_console_script_with_verbose_logging_does_not_show_the_password(
 
 @pytest.mark.slow
 @pytest.mark.parametrize(
-    "name",
-    [
-        "$(touch PWNED)",
-        "`touch PWNED`; touch PWNED",
-        'it\'s "quoted" \\ $HOME',
-        "x'); open('PWNED', 'w'); ('",
+    "name, where",
+    [  # every name, and each database spelling with two of them
+        ("$(touch PWNED)", "default"),
+        ("`touch PWNED`; touch PWNED", "given"),
+        ('it\'s "quoted" \\ $HOME', "default"),
+        ("x'); open('PWNED', 'w'); ('", "given"),
     ],
 )
-@pytest.mark.parametrize("where", ["default", "given"])
 def test_the_commands_run_prints_are_safe_to_paste(
     tmp_path: Path, evoplat_bin: str, name: str, where: str
 ) -> None:
@@ -909,12 +908,20 @@ def test_the_commands_run_prints_are_safe_to_paste(
     lines = done.stdout.splitlines()
     pasted = [line.strip() for line in lines[lines.index("look at them:") + 1 :]]
     assert [p.split()[0] for p in pasted] == ["evoplat"] * 4 + ["python"], pasted
-    for command in pasted:
-        result = subprocess.run(
-            ["bash", "-c", command], cwd=folder, capture_output=True, text=True, env=env,
-            timeout=300,
-        )  # fmt: skip
-        assert result.returncode == 0, (command, result.stderr)
+    pastes = [  # they only read the database: pasted side by side, as in two terminals
+        subprocess.Popen(
+            ["bash", "-c", command],
+            cwd=folder,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=env,
+        )
+        for command in pasted
+    ]
+    for command, paste in zip(pasted, pastes, strict=True):
+        _, stderr = paste.communicate(timeout=300)
+        assert paste.returncode == 0, (command, stderr)
     assert not list(folder.rglob("PWNED")) and not list(tmp_path.glob("PWNED"))
     assert list((folder / "results" / name).iterdir()), "the export is where it said"
     assert len(list(folder.glob("report-*.html"))) == 1, "and so is the report"

@@ -2,6 +2,13 @@
 
 from __future__ import annotations
 
-from evoplat._version import __version__, code_version
+from evoplat._version import code_version, package_version
 
-__all__ = ["__version__", "code_version"]
+__all__ = ["__version__", "code_version", "package_version"]
+
+
+def __getattr__(name: str) -> str:
+    """``evoplat.__version__``, read from the package metadata on first use."""
+    if name == "__version__":
+        return package_version()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

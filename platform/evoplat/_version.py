@@ -3,19 +3,34 @@
 from __future__ import annotations
 
 import functools
-import subprocess
-from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
-try:
-    __version__ = version("evoplat")
-except PackageNotFoundError:  # running from a source tree that was not installed
-    __version__ = "0+unknown"
+
+@functools.cache
+def package_version() -> str:
+    """The installed package's version (``0+unknown`` in a source tree never installed).
+
+    Read on first use: importlib.metadata takes a tenth of a second to import, which
+    ``evoplat --help`` need not pay."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("evoplat")
+    except PackageNotFoundError:
+        return "0+unknown"
+
+
+def __getattr__(name: str) -> str:
+    if name == "__version__":
+        return package_version()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 @functools.cache
 def code_version() -> str:
     """``<version>`` plus the git commit (and ``-dirty``) when running from a checkout."""
+    import subprocess
+
     root = Path(__file__).resolve().parents[2]
     try:
         commit = subprocess.run(
@@ -33,7 +48,7 @@ def code_version() -> str:
             check=True,
         ).stdout.strip()
     except (OSError, subprocess.SubprocessError):
-        return __version__
+        return package_version()
     if not commit:
-        return __version__
-    return f"{__version__}+g{commit}{'-dirty' if dirty else ''}"
+        return package_version()
+    return f"{package_version()}+g{commit}{'-dirty' if dirty else ''}"

@@ -864,7 +864,11 @@ def test_the_console_script_prints_one_line_too(
     unchanged(populated, _sqlite_url(notdb))
     cases: list[tuple[list[str], int, tuple[str, ...]]] = [
         (["run", str(bad), "--inline", "--db", "x.db"], 2, ("family.segmnets: unknown key",)),
-        (["run", str(job), "--workers", "0", "--db", "x.db"], 2, ("'--workers'", "--help)")),
+        (
+            ["run", str(job), "--workers", "0", "--db", "x.db"],
+            2,
+            ("--workers '0': must be at least 1", "--help)"),
+        ),
         (["status", "--db", str(notdb)], 1, ("notdb.db", "file is not a database")),
         (["work", "--db", populated, "--ray-address", "127.0.0.1:1"], 1, ("127.0.0.1:1",)),
     ]
@@ -878,14 +882,14 @@ def test_the_unknown_error_guard_hides_passwords(
 ) -> None:
     """An error evoplat does not know (here: one the store does not translate) is one line,
     exit status 1, with the database's password masked."""
-    from evoplat.cli import _status
+    import evoplat.store
 
     url = "postgresql+psycopg://someone:s3cretpw@127.0.0.1:1/x"
 
-    def broken(db: str | None, **_: object) -> object:
+    def broken(db: str | None, *_: object, **__: object) -> object:
         raise RuntimeError(f"driver said: cannot use {db} (password s3cretpw)")
 
-    monkeypatch.setattr(_status, "open_db", broken)
+    monkeypatch.setattr(evoplat.store, "read_listing", broken)
     unchanged()
     line = assert_one_error_line(cli("status", "--db", url), 1, "unexpected RuntimeError", "-vv")
     assert "s3cretpw" not in line and "someone:***@127.0.0.1" in line

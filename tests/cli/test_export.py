@@ -16,17 +16,26 @@ the next one. Every test runs the real ``evoplat export`` console script:
 
 from __future__ import annotations
 
+import ast
+import csv
+import fcntl
 import hashlib
 import os
+import pty
+import re
+import select
 import shutil
 import signal
 import sqlite3
+import struct
 import subprocess
 import sys
 import tempfile
+import termios
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import closing
+from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
 import pytest
@@ -34,6 +43,7 @@ import pytest
 from evoplat.cli import _swap
 
 from conftest import write_job
+from console_script import Outcome, assert_one_error_line
 from sample_jobs import tiny_job
 
 pytestmark = pytest.mark.slow
@@ -86,11 +96,17 @@ def copied(export_dir: Path, out: Path) -> Contents:
 
 
 def export(
-    db: str, out: Path, name: str = "tiny", *, user: list[str] | None = None
+    db: str,
+    out: Path,
+    name: str = "tiny",
+    *,
+    user: list[str] | None = None,
+    extra: Sequence[str] = (),
+    env: dict[str, str] | None = None,
 ) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [*(user or []), evoplat(), "export", name, "--out", str(out), "--db", db],
-        capture_output=True, text=True, timeout=300,
+        [*(user or []), evoplat(), "export", name, "--out", str(out), "--db", db, *extra],
+        capture_output=True, text=True, timeout=300, env=env,
     )  # fmt: skip
 
 
@@ -369,12 +385,13 @@ def shared(sqlite_db: str, made: dict[str, Path]) -> Iterator[tuple[Path, str, l
         shutil.rmtree(top)
 
 
-@pytest.mark.parametrize("where", ["locked/tiny", "locked/new", "locked/deep/er/out"])
 def test_an_export_into_a_folder_it_may_not_write_in_is_one_line(
-    shared: tuple[Path, str, list[str]], where: str
+    shared: tuple[Path, str, list[str]],
 ) -> None:
+    """An earlier export in a folder it may not write in cannot be replaced: exit status 1
+    (the ``--out`` folder is there; what it would be replaced with cannot be written)."""
     top, db, user = shared
-    out = top / where
+    out = top / "locked" / "tiny"
     earlier = contents(top / "locked" / "tiny")
     (top / "locked").chmod(0o555)
     before = sorted(os.listdir(top / "locked"))
@@ -387,5 +404,302 @@ def test_an_export_into_a_folder_it_may_not_write_in_is_one_line(
     assert "(Permission denied)" in done.stderr
     assert sorted(os.listdir(top / "locked")) == before
     assert contents(top / "locked" / "tiny") == earlier
-    kept = "the export that was there is unchanged" if where == "locked/tiny" else "nothing was"
-    assert kept in done.stderr
+    assert "the export that was there is unchanged" in done.stderr
+
+
+# -- an --out folder that cannot be made (issue 13) --------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("where", "folder"),
+    [("locked/new", "locked/new"), ("locked/deep/er/out", "locked/deep"), ("/", "/")],
+)
+def test_an_out_folder_it_may_not_create_is_one_line(
+    shared: tuple[Path, str, list[str]], where: str, folder: str
+) -> None:
+    """A new ``--out`` in a folder it may not write in, or below one, is an ``--out`` to
+    correct: one line naming the folder that cannot be made, exit status 2, nothing made."""
+    top, db, user = shared
+    if where == "/":  # --out /nonexistent/dir/x
+        missing = Path("/") / f"evoplat-export-test-{os.getpid()}-{time.monotonic_ns()}"
+        out, made_first = missing / "dir" / "x", missing
+    else:
+        out, made_first = top / where, top / folder
+    (top / "locked").chmod(0o555)
+    before = sorted(os.listdir(top / "locked"))
+
+    done = export(db, out, user=user)
+    outcome = Outcome(done.returncode, done.stdout, done.stderr)
+    assert_one_error_line(
+        outcome,
+        2,
+        f"error: --out {out}: cannot create the folder {made_first}: Permission denied",
+        "give another --out",
+    )
+    assert sorted(os.listdir(top / "locked")) == before
+    assert not made_first.exists()
+
+
+@pytest.mark.parametrize("where", ["file/x", "file/x/y"])
+def test_an_out_folder_under_a_file_is_one_line(sqlite_db: str, tmp_path: Path, where: str) -> None:
+    top = tmp_path.resolve()
+    (top / "file").write_text("mine")
+    out = top / where
+    done = export(sqlite_db, out)
+    outcome = Outcome(done.returncode, done.stdout, done.stderr)
+    assert_one_error_line(
+        outcome,
+        2,
+        f"error: --out {out}: cannot create the folder {top / 'file' / 'x'}: "
+        f"{top / 'file'} is a file, not a folder; give another --out",
+    )
+    assert sorted(os.listdir(top)) == ["file"] and (top / "file").read_text() == "mine"
+
+
+# -- progress (issue 13) -----------------------------------------------------------------------
+
+PROGRESS_LINE = re.compile(r"export: (\w+) ([\d,]+)/([\d,]+) rows")
+
+
+def summary(stdout: str) -> dict[str, int]:
+    """The rows of each table, as the export's summary on stdout says."""
+    found = re.findall(r"^  (\w+)\.\w+: (\d+) rows$", stdout, flags=re.MULTILINE)
+    return {table: int(rows) for table, rows in found}
+
+
+def test_off_a_terminal_progress_is_a_plain_line_every_few_seconds(
+    sqlite_db: str, tmp_path: Path
+) -> None:
+    """Each line says a table's rows written of its rows; each table that had a line gets a
+    last one with all of them. Lines are written $EVOPLAT_PROGRESS_SECONDS apart: none in an
+    hour, some with a microsecond; ``--quiet`` writes none."""
+    often = {**os.environ, "EVOPLAT_PROGRESS_SECONDS": "0.000001"}
+    done = export(sqlite_db, tmp_path / "often", env=often)
+    assert done.returncode == 0, done.stderr
+    counts = summary(done.stdout)
+    assert list(counts) == list(TABLES)
+    order: list[str] = []
+    last: dict[str, int] = {}
+    for line in done.stderr.splitlines():
+        match = PROGRESS_LINE.fullmatch(line)
+        assert match, line
+        table, written, total = (
+            match[1],
+            int(match[2].replace(",", "")),
+            int(match[3].replace(",", "")),
+        )
+        assert total == counts[table] and 0 < written <= total, line
+        assert written >= last.get(table, 0), line
+        order.append(table)
+        last[table] = written
+    assert order == sorted(order, key=TABLES.index), "one table after another, in their order"
+    assert last == {table: rows for table, rows in counts.items() if rows}
+
+    for args, env in (((), {**os.environ, "EVOPLAT_PROGRESS_SECONDS": "3600"}), (("-q",), often)):
+        quiet = export(sqlite_db, tmp_path / "quiet", extra=args, env=env)
+        assert quiet.returncode == 0 and quiet.stderr == "", quiet.stderr
+        assert summary(quiet.stdout) == counts
+
+
+def test_a_progress_interval_that_is_not_a_number_is_a_warning(
+    sqlite_db: str, tmp_path: Path
+) -> None:
+    """As for the driver's progress: a display setting is not worth refusing the export."""
+    env = {**os.environ, "EVOPLAT_PROGRESS_SECONDS": "soon"}
+    done = export(sqlite_db, tmp_path / "out", env=env)
+    assert done.returncode == 0, done.stderr
+    first = done.stderr.splitlines()[0]
+    assert first.startswith("warning: EVOPLAT_PROGRESS_SECONDS must be a positive number")
+    assert (tmp_path / "out" / "runs.parquet").exists()
+
+
+ANSI = re.compile(r"\x1b\[[0-9;?]*[A-Za-z]")
+
+
+def on_a_terminal(argv: list[str]) -> tuple[int, str, str]:
+    """Run ``argv`` with stderr on a pseudo-terminal (200 columns); its exit status, stdout,
+    and the text the terminal was sent (without escape sequences)."""
+    master, slave = pty.openpty()
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 50, 200, 0, 0))
+    env = {k: v for k, v in os.environ.items() if k not in ("TTY_COMPATIBLE", "TTY_INTERACTIVE")}
+    env |= {"TERM": "xterm-256color", "COLUMNS": "200"}
+    proc = subprocess.Popen(
+        argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=slave, env=env
+    )
+    os.close(slave)
+    shown = bytearray()
+    deadline = time.monotonic() + 300
+    try:
+        while True:
+            ready, _, _ = select.select([master], [], [], max(0.0, deadline - time.monotonic()))
+            assert ready, "the command did not finish in 300 s"
+            try:
+                data = os.read(master, 65536)
+            except OSError:  # EIO: the command's end of the terminal is closed
+                break
+            if not data:
+                break
+            shown += data
+    finally:
+        os.close(master)
+        if proc.poll() is None and time.monotonic() > deadline:
+            proc.kill()
+    assert proc.stdout is not None
+    stdout = proc.stdout.read().decode()
+    code = proc.wait(timeout=60)
+    return code, stdout, ANSI.sub("", shown.decode(errors="replace"))
+
+
+def test_on_a_terminal_progress_is_a_bar_per_table(sqlite_db: str, tmp_path: Path) -> None:
+    base = [evoplat(), "export", "tiny", "--db", sqlite_db]
+    code, stdout, shown = on_a_terminal([*base, "--out", str(tmp_path / "bars")])
+    assert code == 0, shown
+    counts = summary(stdout)
+    assert list(counts) == list(TABLES)
+    for table, rows in counts.items():
+        assert re.search(rf"{table} +\S+ {rows:,}/{rows:,} rows", shown), (table, shown)
+    assert "export:" not in shown  # bars, not lines
+
+    code, stdout, shown = on_a_terminal([*base, "--out", str(tmp_path / "quiet"), "--quiet"])
+    assert code == 0 and shown == "" and summary(stdout) == counts
+
+
+# -- --tables (issue 13) -----------------------------------------------------------------------
+
+
+def test_tables_writes_only_the_tables_named(
+    sqlite_db: str, made: dict[str, Path], tmp_path: Path
+) -> None:
+    """Comma-separated or repeated, in any order: the files are those of a whole export, and
+    the folder is still replaced whole (an earlier export's other files are gone)."""
+    out = tmp_path / "results" / "tiny"
+    copied(made["tiny"], out)
+    extra = ["--tables", "fronts, runs", "--tables", "generations", "--tables", "runs"]
+    done = export(sqlite_db, out, extra=extra)
+    assert done.returncode == 0, done.stderr
+    chosen = ["runs.parquet", "generations.parquet", "fronts.parquet"]
+    assert sorted(os.listdir(out)) == sorted(chosen) and hidden(out.parent) == []
+    whole = digests(contents(made["tiny"]))
+    assert digests(contents(out)) == {name: whole[name] for name in chosen}
+    assert list(summary(done.stdout)) == ["runs", "generations", "fronts"]
+
+    done = export(sqlite_db, out, extra=["--tables", "genomes", "--format", "csv"])
+    assert done.returncode == 0, done.stderr
+    assert os.listdir(out) == ["genomes.csv"]
+
+
+@pytest.mark.parametrize(
+    ("value", "says"),
+    [
+        ("runs,generatons", ['unknown table "generatons" (did you mean generations?)']),
+        ("Fronts", ['unknown table "Fronts" (did you mean fronts?)']),
+        ("metrics", ['unknown table "metrics"; the tables']),
+        (" , ", ["give at least one table"]),
+    ],
+)
+def test_an_unknown_table_is_one_line_naming_the_tables(
+    sqlite_db: str, tmp_path: Path, value: str, says: list[str]
+) -> None:
+    done = export(sqlite_db, tmp_path / "deep" / "out", extra=["--tables", value])
+    outcome = Outcome(done.returncode, done.stdout, done.stderr)
+    listed = "the tables: runs, generations, genomes, population, fronts, lineages"
+    line = assert_one_error_line(outcome, 2, "error: --tables: ", *says, listed)
+    assert line.endswith(listed)
+    assert os.listdir(tmp_path) == []
+
+
+# -- times (issue 13) --------------------------------------------------------------------------
+
+ISO_UTC = re.compile(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\d\.\d{6}\+00:00")
+EPOCH = datetime(1970, 1, 1, tzinfo=UTC)
+
+
+def micros(seconds: float) -> int:
+    return round(seconds * 1_000_000)
+
+
+def test_times_are_iso_8601_text_in_csv_and_timestamps_in_parquet(
+    sqlite_db: str, tmp_path: Path
+) -> None:
+    """``started_at`` and ``finished_at`` (seconds since the epoch in the store) are ISO 8601
+    in UTC with the offset in CSV, and ``timestamp[us, tz=UTC]`` in Parquet, to the
+    microsecond."""
+    import pandas as pd
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from evoplat.analysis import runs_frame
+
+    stored = runs_frame(sqlite_db, "tiny")
+    for fmt in ("parquet", "csv"):
+        done = export(sqlite_db, tmp_path / fmt, extra=["--tables", "runs", "--format", fmt])
+        assert done.returncode == 0, done.stderr
+    data = pq.read_table(tmp_path / "parquet" / "runs.parquet")
+    frame = pd.read_parquet(tmp_path / "parquet" / "runs.parquet")
+    with (tmp_path / "csv" / "runs.csv").open(newline="", encoding="utf-8") as handle:
+        text = list(csv.DictReader(handle))
+    assert len(text) == len(stored) == data.num_rows
+    for name in ("started_at", "finished_at"):
+        assert data.schema.field(name).type == pa.timestamp("us", tz="UTC")
+        assert str(frame[name].dtype) == "datetime64[us, UTC]"
+        want = [micros(x) for x in stored[name]]
+        got = [(t - EPOCH) // timedelta(microseconds=1) for t in data.column(name).to_pylist()]
+        assert got == want
+        assert all(ISO_UTC.fullmatch(row[name]) for row in text), [r[name] for r in text]
+        assert [micros(datetime.fromisoformat(row[name]).timestamp()) for row in text] == want
+        assert [datetime.fromisoformat(row[name]) for row in text] == [
+            EPOCH + timedelta(microseconds=us) for us in want
+        ]
+
+
+def test_times_not_yet_set_are_empty(tmp_path: Path) -> None:
+    """A queued run has no start or finish time: null in Parquet (still a timestamp column),
+    an empty field in CSV."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    db = f"sqlite:///{tmp_path / 'queued.db'}"
+    job = write_job(tmp_path, TINY_JOB)
+    queued = subprocess.run(
+        [evoplat(), "submit", str(job), "--db", db], capture_output=True, text=True, timeout=300
+    )
+    assert queued.returncode == 0, queued.stderr
+    for fmt in ("parquet", "csv"):
+        done = export(db, tmp_path / fmt, extra=["--format", fmt])
+        assert done.returncode == 0, done.stderr
+        assert summary(done.stdout) == {t: 2 if t == "runs" else 0 for t in TABLES}
+    data = pq.read_table(tmp_path / "parquet" / "runs.parquet")
+    with (tmp_path / "csv" / "runs.csv").open(newline="", encoding="utf-8") as handle:
+        text = list(csv.DictReader(handle))
+    for name in ("started_at", "finished_at"):
+        assert data.schema.field(name).type == pa.timestamp("us", tz="UTC")
+        assert data.column(name).to_pylist() == [None, None]
+        assert [row[name] for row in text] == ["", ""]
+
+
+# -- start-up ----------------------------------------------------------------------------------
+
+LIGHT = ("typer", "rich", "evoplat.cli._common", "evoplat.errors", "evoplat._shell")
+
+
+def test_the_export_module_imports_only_what_the_cli_starts_with() -> None:
+    """pandas, pyarrow, the store, the analysis and :mod:`evoplat.cli._swap` (psutil) are
+    imported inside the functions that use them, so ``evoplat --help`` does not pay for them."""
+    from evoplat.cli import _export
+
+    tree = ast.parse(Path(_export.__file__).read_text(encoding="utf-8"))
+    imported = []
+    for node in tree.body:  # an `if TYPE_CHECKING:` block is not a statement of this level
+        if isinstance(node, ast.Import):
+            imported += [alias.name for alias in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            assert node.module is not None and node.level == 0
+            imported.append(node.module)
+    heavy = [
+        name
+        for name in imported
+        if name.split(".")[0] not in sys.stdlib_module_names
+        and not any(name == light or name.startswith(light + ".") for light in LIGHT)
+    ]
+    assert heavy == []
+    assert "typer" in imported and "evoplat.cli._common" in imported

@@ -14,6 +14,7 @@ from typer.testing import CliRunner
 from evoplat.analysis import genomes_frame, lineages_frame
 from evoplat.cli import app
 from evoplat.families import load_family
+from evoplat.store import open_store
 
 from conftest import write_job
 
@@ -197,7 +198,7 @@ def test_bad_input_is_one_line_and_writes_nothing(assembly_db: str, tmp_path: Pa
     args = ("--out", str(page), "--db", assembly_db)
     _one_line_error(*cli("replay", "999", *args), "run 1 has no genome 999")
     _one_line_error(*cli("replay", "0", "--run", "7", *args), "no run 7")
-    _one_line_error(*cli("replay", "three", *args), "genome_id", "integer")
+    _one_line_error(*cli("replay", "three", *args), "GENOME_ID", "expected a whole number")
     missing = tmp_path / "nowhere" / "x.html"
     _one_line_error(
         *cli("replay", "0", "--out", str(missing), "--db", assembly_db), "does not exist"
@@ -234,3 +235,108 @@ def test_replay_is_listed_and_has_help() -> None:
     assert code == 0 and "replay" in out
     code, out, _ = cli("replay", "--help")
     assert code == 0 and "--out" in out and "--run" in out and "offline" in out
+    assert "--best" in out and "--experiment" in out
+
+
+ELSEWHERE = "elsewhere:1:1.00:a"  # a driver on another host: the run it holds stays running
+
+
+@pytest.fixture(scope="module")
+def several_db(tmp_path_factory: pytest.TempPathFactory) -> tuple[str, int]:
+    """Three assembly experiments: ``tiny-assembly`` (runs 1 and 2, finished), ``waiting``
+    (runs 3 to 5: run 3 held by a driver elsewhere before its generation 0, the others
+    finished) and ``queued`` (run 6, queued); and the id of the held run."""
+    folder = tmp_path_factory.mktemp("replay-best")
+    db = str(folder / "runs.db")
+    job = str(write_job(folder, ASSEMBLY_JOB))
+    steps = ("--set", "family.steps=20")
+    code, _, err = cli(
+        "run", job, "--db", db, "--inline", "-q", *steps, "--set", "experiment.replicates=2"
+    )
+    assert code == 0, err
+    for name, replicates in (("waiting", 3), ("queued", 1)):
+        code, _, err = cli(
+            "submit", job, "--db", db, "--name", name, *steps,
+            "--set", f"experiment.replicates={replicates}",
+        )  # fmt: skip
+        assert code == 0, err
+    store = open_store(db)
+    try:
+        waiting = store.experiment("waiting")
+        (held,) = store.claim_runs(ELSEWHERE, limit=1, lease_seconds=3600, experiment_id=waiting.id)
+    finally:
+        store.close()
+    code, _, err = cli("work", "--db", db, "--inline", "-q", "--experiment", "waiting")
+    assert code == 0, err
+    return db, held.id
+
+
+def _best_genome(db: str, run_id: int) -> int:
+    """The id of the best genome ``evoplat show`` names for a run."""
+    code, out, err = cli("show", str(run_id), "--db", db, "--json")
+    assert code == 0, err
+    return int(json.loads(out)["best_genome"]["genome_id"])
+
+
+def test_best_replays_the_genome_show_names_best(assembly_db: str, tmp_path: Path) -> None:
+    best = _best_genome(assembly_db, 1)
+    page = tmp_path / "best.html"
+    code, out, err = cli("replay", "--best", "--out", str(page), "--db", assembly_db)
+    assert code == 0, err
+    assert f"run 1, genome {best} (the best f_p of experiment tiny-assembly, generation 2)" in out
+    _check_the_record(page.read_text(encoding="utf-8"), assembly_db, "tiny-assembly", best)
+    page.unlink()
+    code, out, err = cli("replay", "--best", "--run", "1", "--out", str(page), "--db", assembly_db)
+    assert code == 0, err
+    assert f"run 1, genome {best} (the best f_p of run 1, generation 2)" in out
+    assert page.is_file()
+
+
+def test_best_of_an_experiment_is_the_genome_of_its_best_run(
+    several_db: tuple[str, int], tmp_path: Path
+) -> None:
+    db, held = several_db
+    code, out, err = cli("status", "--db", db, "--json", "--experiment", "waiting")
+    assert code == 0, err
+    runs = json.loads(out)
+    assert [r["run_id"] for r in runs if r["generation"] is None] == [held]
+    # f_p is maximised; on a tie the smaller run id wins; a run without a generation has none.
+    recorded = [r for r in runs if r["generation"] is not None]
+    best_run = max(recorded, key=lambda r: (r["best_f_p"], -r["run_id"]))["run_id"]
+    best = _best_genome(db, best_run)
+    page = tmp_path / "best.html"
+    code, out, err = cli(
+        "replay", "--best", "--experiment", "waiting", "--out", str(page), "--db", db
+    )
+    assert code == 0, err
+    assert f"run {best_run}, genome {best} (the best f_p of experiment waiting" in out
+    _check_the_record(page.read_text(encoding="utf-8"), db, "waiting", best)
+
+
+def test_best_bad_input_is_one_line_and_writes_nothing(
+    several_db: tuple[str, int], tmp_path: Path
+) -> None:
+    db, held = several_db
+    args = ("--out", str(tmp_path / "x.html"), "--db", db)
+    _one_line_error(*cli("replay", "--best", *args), "holds 3 experiments", "--experiment")
+    _one_line_error(
+        *cli("replay", "--best", "--experiment", "queued", *args),
+        "no run of experiment queued has recorded a generation yet",
+    )
+    _one_line_error(
+        *cli("replay", "--best", "--run", str(held), *args),
+        f"run {held} has recorded no generation yet",
+    )
+    _one_line_error(*cli("replay", "0", "--best", "--run", "1", *args), "not both")
+    _one_line_error(*cli("replay", "--run", "1", *args), "GENOME_ID", "--best")
+    _one_line_error(
+        *cli("replay", "--best", "--run", "1", "--experiment", "waiting", *args),
+        "run 1 is a run of experiment tiny-assembly, not of waiting",
+    )
+    _one_line_error(*cli("replay", "--best", "--experiment", "nope", *args), "no experiment")
+    _one_line_error(
+        *cli("replay", "0", "--experiment", "waiting", *args),
+        "experiment waiting holds 3 runs",
+        "--run RUN_ID",
+    )
+    assert list(tmp_path.iterdir()) == []

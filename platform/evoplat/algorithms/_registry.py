@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from evoplat._suggest import close_match
 from evoplat.algorithms._age_pareto import AgePareto
 from evoplat.algorithms._contract import Algorithm
 from evoplat.algorithms._scaffolding_lineages import ScaffoldingLineages
@@ -25,4 +26,6 @@ def load_algorithm(name: str) -> type[Algorithm]:
         return ALGORITHMS[name]
     except KeyError:
         known = ", ".join(f'"{n}"' for n in sorted(ALGORITHMS))
-        raise NotFoundError(f'unknown algorithm "{name}" (known: {known})') from None
+        likely = close_match(name, ALGORITHMS)
+        hint = f'did you mean "{likely}"? ' if likely else ""
+        raise NotFoundError(f'unknown algorithm "{name}" ({hint}known: {known})') from None

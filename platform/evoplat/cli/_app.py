@@ -3,18 +3,19 @@
 from __future__ import annotations
 
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Annotated, Any
 
 import typer
 from typer.core import TyperGroup
 
-from evoplat import __version__
+from evoplat._version import package_version
 from evoplat.cli import (
     _dashboard,
     _db,
     _evaluate,
     _export,
+    _manage,
     _replay,
     _report,
     _reproduce,
@@ -23,6 +24,7 @@ from evoplat.cli import (
 )
 from evoplat.cli._click import click_exceptions
 from evoplat.cli._common import configure_logging, fail, out
+from evoplat.cli._help import command_path, epilog, given_value, plain_message, tidy
 
 # `evoplat` or `evoplat db` without a command shows the help (click >= 8.2 raises this for it).
 _NO_ARGS_IS_HELP: Any = getattr(click_exceptions, "NoArgsIsHelpError", ())
@@ -42,6 +44,8 @@ class _OneLineErrors(TyperGroup):
         windows_expand_args: bool = True,
         **extra: Any,
     ) -> Any:
+        tidy(self)
+        argv = list(sys.argv[1:] if args is None else args)
         try:
             result = super().main(
                 args,
@@ -57,8 +61,12 @@ class _OneLineErrors(TyperGroup):
             code = exc.exit_code
         except click_exceptions.UsageError as exc:
             where = exc.ctx.command_path if exc.ctx is not None else "evoplat"
-            message = f"{exc.format_message().rstrip('.')} (see: {where} --help)"
-            code = fail(message, exc.exit_code).exit_code
+            if where == "evoplat":
+                where = command_path(self, argv)
+            param = getattr(exc, "param", None)
+            value = given_value(argv, param.opts) if param is not None else None
+            text = plain_message(exc.format_message(), value)
+            code = fail(f"{text} (see: {where} --help)", exc.exit_code).exit_code
         except click_exceptions.ClickException as exc:
             code = fail(exc.format_message(), exc.exit_code).exit_code
         except typer.Abort:
@@ -77,12 +85,13 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
     add_completion=False,
     rich_markup_mode=None,
+    context_settings={"help_option_names": ["-h", "--help"]},
 )
 
 
 def _version(value: bool) -> None:
     if value:
-        out.print(f"evoplat {__version__}", markup=False)
+        out.print(f"evoplat {package_version()}", markup=False)
         raise typer.Exit()
 
 
@@ -102,16 +111,25 @@ def main_callback(
     configure_logging(verbose)
 
 
-app.command("run")(_run.run)
-app.command("submit")(_run.submit_cmd)
-app.command("work")(_run.work)
-app.command("resume")(_run.resume)
-app.command("status")(_status.status)
-app.command("show")(_status.show)
-app.command("export")(_export.export)
-app.command("evaluate")(_evaluate.evaluate)
-app.command("replay")(_replay.replay)
-app.command("report")(_report.report)
-app.command("dashboard")(_dashboard.dashboard)
-app.command("reproduce")(_reproduce.reproduce)
+_COMMANDS: dict[str, Callable[..., None]] = {
+    "run": _run.run,
+    "submit": _run.submit_cmd,
+    "work": _run.work,
+    "resume": _run.resume,
+    "status": _status.status,
+    "show": _status.show,
+    "export": _export.export,
+    "evaluate": _evaluate.evaluate,
+    "replay": _replay.replay,
+    "report": _report.report,
+    "dashboard": _dashboard.dashboard,
+    "reproduce": _reproduce.reproduce,
+    "delete": _manage.delete,
+    "rename": _manage.rename,
+    "requeue": _manage.requeue,
+}
+for _name, _fn in _COMMANDS.items():
+    app.command(_name, epilog=epilog(_name))(_fn)
+for _name in ("upgrade", "check"):
+    _db.app.registered_commands[("upgrade", "check").index(_name)].epilog = epilog(f"db {_name}")
 app.add_typer(_db.app, name="db")

@@ -12,7 +12,7 @@ import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Annotated, Any, ParamSpec, TypeVar
+from typing import TYPE_CHECKING, Annotated, Any, ParamSpec, TypeVar
 
 import typer
 from rich.console import Console
@@ -20,15 +20,12 @@ from rich.console import Console
 from evoplat._shell import shell_quote
 from evoplat.cli._click import click_exceptions
 from evoplat.errors import EvoplatError, InputError
-from evoplat.store import (
-    ENV_VAR,
-    SqlStore,
-    mask_secrets,
-    mask_url,
-    open_store,
-    resolve_url,
-    sqlite_path,
-)
+
+if TYPE_CHECKING:
+    from evoplat.store import SqlStore
+
+# The store (SQLAlchemy) is imported by the functions that open one, so that `evoplat --help`
+# and commands that never open a database start at once.
 
 P = ParamSpec("P")
 R = TypeVar("R")
@@ -126,6 +123,8 @@ _DATABASE_MODULES = ("sqlalchemy", "alembic", "psycopg", "sqlite3")
 
 def _unexpected(exc: Exception, db: str | None) -> str:
     """One line for an exception evoplat does not know, with every password masked."""
+    from evoplat.store import ENV_VAR, mask_secrets, mask_url, resolve_url
+
     cause = getattr(exc, "orig", None) or exc  # SQLAlchemy wraps the driver's error
     text = one_line(str(cause)) or "(no message)"
     hint = "evoplat -vv shows where it happened"
@@ -152,6 +151,8 @@ def open_db(db: str | None, *, initialize: bool = True, read_only: bool = False)
         read_only: the command only reads (``status``, ``show``, ``export``, ``replay``): it
             never creates or writes anything, and it can read a database it may not write.
     """
+    from evoplat.store import open_store, resolve_url, sqlite_path
+
     url = resolve_url(db)
     path = sqlite_path(url)
     if initialize and not read_only and path is not None and not Path(path).exists():
@@ -232,6 +233,34 @@ def stop_on_signals(stop: Callable[[], None]) -> Iterator[list[int]]:
     finally:
         for s, h in previous.items():
             signal.signal(s, h)
+
+
+PROGRESS_SECONDS = "EVOPLAT_PROGRESS_SECONDS"
+"""Environment variable: seconds between plain progress lines when stderr is not a terminal
+(the driver's progress and export's)."""
+
+
+def progress_seconds(default: float, console: Console | None = None) -> float:
+    """The interval ``$EVOPLAT_PROGRESS_SECONDS`` sets, else ``default``. A value that is not a
+    positive number is reported as a warning and the default used: a display setting is not
+    worth refusing (or abandoning) the work."""
+    text = os.environ.get(PROGRESS_SECONDS)
+    if text is None or not text.strip():
+        return default
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if math.isfinite(value) and value > 0:
+        return value
+    (console or err).print(
+        f"warning: {PROGRESS_SECONDS} must be a positive number of seconds, not {text!r}; "
+        f"writing progress every {default:g} s",
+        markup=False,
+        highlight=False,
+        soft_wrap=True,
+    )
+    return default
 
 
 def write_atomically(path: Path, text: str) -> None:

@@ -8,7 +8,6 @@ import typer
 
 from evoplat._shell import shell_quote
 from evoplat.cli._common import DbOption, JsonOption, cli_errors, fail, out, print_json
-from evoplat.store import SqlStore, resolve_url, sqlite_path
 
 app = typer.Typer(help="The run database's schema (Alembic migrations).", no_args_is_help=True)
 
@@ -17,6 +16,8 @@ app = typer.Typer(help="The run database's schema (Alembic migrations).", no_arg
 @cli_errors
 def upgrade(db: DbOption = None) -> None:
     """Create the schema, or bring it to this evoplat's revision."""
+    from evoplat.store import SqlStore, resolve_url
+
     store = SqlStore(resolve_url(db))
     try:
         before, after = store.upgrade_schema()
@@ -32,6 +33,8 @@ def upgrade(db: DbOption = None) -> None:
 @cli_errors
 def check(db: DbOption = None, json_: JsonOption = False) -> None:
     """Say whether the database is at this evoplat's schema revision (exit 1 if not)."""
+    from evoplat.store import SqlStore, resolve_url, sqlite_path
+
     url = resolve_url(db)
     path = sqlite_path(url)
     if path is not None and not Path(path).exists():

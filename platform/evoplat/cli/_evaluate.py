@@ -10,9 +10,6 @@ import typer
 
 from evoplat.cli._common import cli_errors, fail, strict_json
 from evoplat.errors import GenomeFormatError, ParamError
-from evoplat.families import evaluate as evaluate_genomes
-from evoplat.families import load_family
-from evoplat.jobs import parse_value
 
 _BATCH = 4096
 
@@ -35,6 +32,10 @@ def evaluate(
     lines come in the same order. Blank lines are skipped. All input is checked before anything
     is evaluated.
     """
+    from evoplat.families import evaluate as evaluate_genomes
+    from evoplat.families import load_family
+    from evoplat.jobs import parse_value
+
     family = load_family(family_name)
     raw: dict[str, object] = {}
     for item in set_ or []:

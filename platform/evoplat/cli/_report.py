@@ -8,7 +8,6 @@ from typing import Annotated
 
 import typer
 
-from evoplat.analysis import read_report, report_html
 from evoplat.cli._common import (
     DbOption,
     check_out_file,
@@ -94,6 +93,8 @@ def report(
     generations = _generations(at)
     path = out_path or Path(default_report_name(experiment))
     check_out_file(path, "report.html")
+    from evoplat.analysis import read_report, report_html
+
     store = open_db(db, initialize=False, read_only=True)
     try:
         data = read_report(store, experiment, by=by, at=generations, every=every, url=store.url)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Sized
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
@@ -19,18 +19,9 @@ from evoplat.cli._common import (
     print_json,
     stop_on_signals,
 )
-from evoplat.cli._progress import DriverProgress
-from evoplat.driver import Driver, submit
-from evoplat.execution import InlineExecutor
-from evoplat.jobs import apply_overrides, validate_document
-from evoplat.reproduce import (
-    Difference,
-    compare_run,
-    job_document,
-    logs_for_replay,
-    read_best_log,
-    read_ini,
-)
+
+if TYPE_CHECKING:
+    from evoplat.reproduce import Difference
 
 _SeedOption = Annotated[
     int | None,
@@ -98,6 +89,18 @@ def reproduce(
 
     The replay is recorded in the database like any run (experiment "reproduce-SEED").
     """
+    from evoplat.cli._progress import DriverProgress
+    from evoplat.driver import Driver, submit
+    from evoplat.execution import InlineExecutor
+    from evoplat.jobs import apply_overrides, validate_document
+    from evoplat.reproduce import (
+        compare_run,
+        job_document,
+        logs_for_replay,
+        read_best_log,
+        read_ini,
+    )
+
     log = read_best_log(log_file)
     ini = read_ini(ini_file)
     front_logs, population_logs = logs_for_replay(log_file, fronts, populations)

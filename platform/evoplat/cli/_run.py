@@ -6,7 +6,7 @@ import json
 import signal
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
@@ -28,14 +28,14 @@ from evoplat.cli._common import (
     plural,
     stop_on_signals,
 )
-from evoplat.cli._progress import DriverProgress
-from evoplat.cli._report import default_report_name
-from evoplat.cli._status import effective_status
-from evoplat.driver import Driver, WorkSummary, check_submittable, submit
-from evoplat.execution import Executor, InlineExecutor, ray_executor
-from evoplat.jobs import ResolvedRun, load_job
-from evoplat.records import ExperimentRecord
-from evoplat.store import SqlStore, resolve_url, sqlite_path
+
+if TYPE_CHECKING:
+    from evoplat.driver import WorkSummary
+    from evoplat.execution import Executor
+    from evoplat.records import ExperimentRecord
+    from evoplat.store import SqlStore
+
+# The driver, Ray and the store are imported by the commands that use them (a fast --help).
 
 JobArgument = Annotated[
     Path, typer.Argument(help="The job file (TOML; see docs/job-files.md).", show_default=False)
@@ -78,11 +78,15 @@ class _Where:
         return cls(inline, ray_address, workers)
 
     def executor(self) -> Executor:
+        from evoplat.execution import InlineExecutor, ray_executor
+
         return InlineExecutor() if self.inline else ray_executor(self.ray_address, self.workers)
 
 
 def _claimable(store: SqlStore, experiment_id: int | None, statuses: tuple[str, ...]) -> int:
     """Runs a driver could take now: with one of ``statuses``, or held by a dead driver."""
+    from evoplat.cli._status import effective_status
+
     runs = store.runs(experiment_id)
     now = store.clock()
     return sum(
@@ -95,6 +99,8 @@ def _claimable(store: SqlStore, experiment_id: int | None, statuses: tuple[str, 
 def _given_up(store: SqlStore, summary: WorkSummary) -> list[int]:
     """The runs this driver stopped working (its lease lost) that nobody works on now: each
     makes the command fail. A run another live driver took over, or finished, does not."""
+    from evoplat.cli._status import effective_status
+
     if not summary.lost:
         return []
     now = store.clock()
@@ -130,6 +136,9 @@ def _drive(
     max_held: int | None = None,
 ) -> WorkSummary:
     """Work the claimable runs on ``executor`` (``None``: there is nothing to do)."""
+    from evoplat.cli._progress import DriverProgress
+    from evoplat.driver import Driver, WorkSummary
+
     if executor is None:
         return WorkSummary()
     try:
@@ -174,6 +183,9 @@ def _drive(
 def _report(
     summary: WorkSummary, store: SqlStore, db: str | None, experiment: ExperimentRecord | None
 ) -> None:
+    from evoplat.cli._report import default_report_name
+    from evoplat.jobs import ResolvedRun
+
     if summary.generations or summary.finished:
         rate = summary.genomes / summary.seconds if summary.seconds > 0 else 0.0
         out.print(
@@ -234,6 +246,10 @@ def run(
     finished). Ray is started (or reached) before anything is written, so a cluster that does
     not answer leaves the database as it was.
     """
+    from evoplat.driver import check_submittable, submit
+    from evoplat.jobs import load_job
+    from evoplat.store import resolve_url, sqlite_path
+
     spec = load_job(job, set_ or [])
     if name:
         spec = spec.renamed(name)
@@ -296,6 +312,9 @@ def submit_cmd(
     name: NameOption = None,
 ) -> None:
     """Queue a job's runs without working on them (see: evoplat work)."""
+    from evoplat.driver import submit
+    from evoplat.jobs import load_job
+
     spec = load_job(job, set_ or [])
     if name:
         spec = spec.renamed(name)
@@ -349,16 +368,46 @@ def _work_queue(
             lease_seconds=lease_seconds,
             max_held=max_held,
         )
+        scope = exp.id if exp else None
         if nothing is not None and not (summary.finished or summary.failed or summary.lost):
-            live = store.runs(exp.id if exp else None, ["running"])
-            note = f" ({len(live)} runs are held by live drivers)" if live else ""
-            out.print(f"{nothing}{note}", markup=False)
+            out.print(f"{nothing}: {_standing(store, scope)}", markup=False)
             return
         _report(summary, store, db, exp)
+        if "interrupted" not in statuses and not summary.stopped:
+            left = store.runs(scope, ["interrupted"])
+            if left:
+                out.print(
+                    f"{plural(len(left), 'interrupted run')} left alone: evoplat resume"
+                    f"{db_hint(store, db)} continues them",
+                    markup=False,
+                )
         if summary.failed or summary.given_up:
             raise typer.Exit(1)
     finally:
         store.close()
+
+
+def _standing(store: SqlStore, experiment_id: int | None) -> str:
+    """Where the runs stand when there is nothing to do: ``12 runs, all finished``."""
+    from evoplat.cli._status import effective_status
+
+    now = store.clock()
+    counts: dict[str, int] = {}
+    for r in store.runs(experiment_id):
+        status = effective_status(r, now)
+        counts[status] = counts.get(status, 0) + 1
+    total = sum(counts.values())
+    if total == 0:
+        return "no runs"
+    if len(counts) == 1:
+        (status,) = counts
+        return f"{plural(total, 'run')}, all {status}" if total > 1 else f"1 run, {status}"
+    text = f"{plural(total, 'run')}: " + ", ".join(f"{n} {s}" for s, n in sorted(counts.items()))
+    if counts.get("running"):
+        text += " (the running ones are held by live drivers)"
+    if counts.get("failed"):
+        text += " (evoplat requeue runs failed ones again)"
+    return text
 
 
 ExperimentOption = Annotated[
@@ -378,7 +427,12 @@ def work(
     lease_seconds: LeaseOption = 60.0,
     max_held: HoldOption = None,
 ) -> None:
-    """Claim queued runs (and runs whose driver died) and work on them until none is left."""
+    """Claim queued runs (and runs whose driver died) and work on them until none is left.
+
+    This is the shared queue's worker: several ``evoplat work`` on several hosts share the
+    queued runs. Runs stopped on purpose (Ctrl-C, SIGTERM: ``interrupted``) are left alone;
+    ``evoplat resume`` continues them.
+    """
     where = _Where.of(inline, ray_address, workers)
     _work_queue(
         db,
@@ -402,16 +456,18 @@ def resume(
     lease_seconds: LeaseOption = 60.0,
     max_held: HoldOption = None,
 ) -> None:
-    """Continue every interrupted run from its last checkpoint.
+    """Continue every unfinished run: interrupted ones from their last checkpoint, and queued
+    ones (submitted, or left when a command was killed before it claimed them).
 
     Interrupted means stopped (Ctrl-C, SIGTERM) or held by a driver that died: on this host a
-    dead driver is recognised at once, elsewhere once its lease expires.
+    dead driver is recognised at once, elsewhere once its lease expires. Failed runs are left
+    as they are (evoplat requeue runs them again).
     """
     where = _Where.of(inline, ray_address, workers)
     _work_queue(
         db,
         experiment,
-        ("interrupted",),
+        ("queued", "interrupted"),
         where,
         quiet=quiet,
         lease_seconds=lease_seconds,

@@ -14,8 +14,10 @@ import contextlib
 import logging
 import os
 import re
+import secrets
 import socket
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 from evoplat.errors import ClusterUnavailableError
@@ -58,6 +60,37 @@ def _probe(unit: Probe) -> float:
     return value  # a measurement has no effect: Ray may run it again where a worker died
 
 
+def _ensure_local_token() -> None:
+    """Make the token of a local Ray's token authentication quietly, as Ray would.
+
+    Ray (2.5x and later) authenticates its processes with a token in ``~/.ray/auth_token`` (or
+    ``$RAY_AUTH_TOKEN_PATH``), and the first local start makes one with a line in the user's
+    terminal from Ray's C++ logger ("Generated new authentication token ..."). The same token
+    (256 random bits as hex, a file only its owner reads) is made here first. A token given in
+    ``$RAY_AUTH_TOKEN`` or an existing file is left alone.
+    """
+    if os.environ.get("RAY_AUTH_TOKEN") or os.environ.get("RAY_AUTH_MODE") == "disabled":
+        return
+    path = Path(os.environ.get("RAY_AUTH_TOKEN_PATH") or Path.home() / ".ray" / "auth_token")
+    if path.exists():
+        return
+    try:
+        if not path.parent.exists():
+            path.parent.mkdir(mode=0o700, parents=True)  # Ray wants it private (and says so)
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+        with os.fdopen(fd, "w") as handle:
+            handle.write(secrets.token_hex(32))
+        try:
+            os.link(tmp, path)  # never over a token another process made meanwhile
+        except FileExistsError:
+            pass
+        finally:
+            tmp.unlink()
+    except OSError as exc:  # Ray makes it (with its line) or says what is wrong
+        log.debug("could not make Ray's token at %s: %s", path, exc)
+
+
 class RayExecutor(Executor):
     """Work units as Ray tasks (see the module docstring).
 
@@ -84,6 +117,7 @@ class RayExecutor(Executor):
                     # cluster file left behind by a killed driver is not a running cluster.
                     _loopback_only(True)
                     reap_orphaned_ray_agents()
+                    _ensure_local_token()
                     ray.init(
                         address="local",
                         num_cpus=num_cpus or os.cpu_count() or 1,

@@ -7,6 +7,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
+from evoplat._suggest import unknown_name
 from evoplat.errors import ParamError
 
 ParamKind = Literal["int", "float", "str", "bool", "int_list", "float_list", "str_list"]
@@ -141,6 +142,6 @@ def resolve_params(specs: Sequence[ParamSpec], raw: Mapping[str, Any]) -> dict[s
         if key not in by_name:
             known = ", ".join(sorted(by_name)) or "none"
             raise ParamError(
-                key, f"one of: {known}", has_got=False, detail=f"unknown key (known keys: {known})"
+                key, f"one of: {known}", has_got=False, detail=unknown_name(key, by_name)
             )
     return {s.name: s.validate(raw[s.name]) if s.name in raw else s.default for s in specs}

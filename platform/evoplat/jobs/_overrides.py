@@ -14,9 +14,15 @@ import tomllib
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+from evoplat._suggest import close_match
 from evoplat.errors import JobFileError
 
 _TABLES = ("experiment", "family", "algorithm", "sweep", "execution")
+
+
+def _likely_table(table: str) -> str:
+    likely = close_match(table, _TABLES)
+    return f" (did you mean {likely}.?)" if likely else ""
 
 
 def parse_value(text: str) -> Any:
@@ -44,7 +50,9 @@ def apply_overrides(
         if table not in _TABLES or not rest:
             raise JobFileError(
                 where,
-                "the key must start with a table: " + ", ".join(t + "." for t in _TABLES),
+                "the key must start with a table: "
+                + ", ".join(t + "." for t in _TABLES)
+                + _likely_table(table),
                 key=key,
             )
         value = parse_value(raw.strip())

@@ -32,7 +32,11 @@ class ResolvedRun:
         """Resolve ``run``; ``execution`` defaults to the documented defaults."""
         setup = run.setup()
         family = load_family(setup.family)
-        named = setup.algorithm_params.get("objectives") or ()
+        params = setup.algorithm_params
+        # stochastic-pareto and scaffolding-lineages name "objectives"; age-pareto names its
+        # one performance "objective" (its second objective is the age).
+        single = params.get("objective")
+        named = params.get("objectives") or ((single,) if single else ())
         return cls(
             run=run,
             setup=setup,

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from evoplat._suggest import unknown_name
 from evoplat.algorithms import RNG_MODES, Algorithm, load_algorithm
 from evoplat.errors import JobFileError, NotFoundError, ParamError
 from evoplat.families import Family, ParamSpec, load_family, resolve_params
@@ -208,9 +209,7 @@ def validate_document(document: Mapping[str, Any], source: str) -> JobSpec:
     """Validate a parsed job document."""
     for key, value in document.items():
         if key not in TABLES:
-            raise JobFileError(
-                source, f"unknown table (expected one of: {', '.join(TABLES)})", key=key
-            )
+            raise JobFileError(source, unknown_name(key, TABLES, "table"), key=key)
         if not isinstance(value, dict):
             raise JobFileError(source, f"must be a table ([{key}])", key=key)
     for key in ("experiment", "family", "algorithm"):

@@ -5,9 +5,9 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-import pybullet as pb
 
 from evoplat_workers.assembly._options import SimOptions
+from evoplat_workers.assembly._pybullet import pb
 from evoplat_workers.assembly._world import PART_IDS, ROBOT_IDS, ROBOTS
 
 WELD_FORCE = 1e9

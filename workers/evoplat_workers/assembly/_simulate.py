@@ -46,7 +46,6 @@ from itertools import chain
 from typing import Any
 
 import numpy as np
-import pybullet as pb
 
 from evoplat_workers.assembly._actuators import FUEL_BUDGET, WHEEL_BUDGET, tether_tension
 from evoplat_workers.assembly._actuators import thrust as thrust_law
@@ -62,6 +61,7 @@ from evoplat_workers.assembly._fitness import (
     speed_gate,
 )
 from evoplat_workers.assembly._options import SimOptions
+from evoplat_workers.assembly._pybullet import pb
 from evoplat_workers.assembly._sensors import (
     light_output,
     light_positions,

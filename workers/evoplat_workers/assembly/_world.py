@@ -13,9 +13,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pybullet as pb
 
 from evoplat_workers.assembly._options import SimOptions
+from evoplat_workers.assembly._pybullet import pb
 
 PART_LENGTH = 10.0
 PART_RADIUS = 2.5
