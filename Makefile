@@ -2,31 +2,49 @@
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
-STAMP := $(VENV)/.installed-stamp
+RUN_STAMP := $(VENV)/.run-stamp
+DEV_STAMP := $(VENV)/.dev-stamp
+PIP := $(BIN)/python -m pip --quiet --disable-pip-version-check
+LOG := $(VENV)/install.log
 PG_URL ?= postgresql+psycopg://postgres@127.0.0.1:5432/test
 export EVOPLAT_TEST_POSTGRES_URL ?= $(PG_URL)
 
-.PHONY: install demo test test-fast bench lint lock clean
+.PHONY: install install-dev demo test test-fast bench lint lock clean
 
-$(STAMP): pyproject.toml requirements.lock
+# What running needs (requirements-run.lock), quietly: pip's output goes to .venv/install.log
+# and is shown only if a step fails.
+$(RUN_STAMP): pyproject.toml requirements-run.lock
+	@echo "evoplat: setting up $(VENV) (about a minute the first time)"
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -r requirements.lock
-	$(BIN)/python -m pip install --quiet --no-deps -e .
-	@touch $(STAMP)
+	@$(PIP) install --upgrade pip > $(LOG) 2>&1 || { cat $(LOG); exit 1; }
+	@echo "evoplat: installing the pinned dependencies (requirements-run.lock)"
+	@$(PIP) install -r requirements-run.lock >> $(LOG) 2>&1 || { cat $(LOG); exit 1; }
+	@echo "evoplat: installing evoplat itself (editable)"
+	@$(PIP) install --no-deps -e . >> $(LOG) 2>&1 || { cat $(LOG); exit 1; }
+	@touch $(RUN_STAMP)
 
-install: $(STAMP)
+# The dev tools too (pytest, mypy, ruff, playwright...): what make test needs.
+$(DEV_STAMP): $(RUN_STAMP) requirements.lock
+	@echo "evoplat: installing the test tools (requirements.lock)"
+	@$(PIP) install -r requirements.lock >> $(LOG) 2>&1 || { cat $(LOG); exit 1; }
+	@touch $(DEV_STAMP)
+
+install: $(RUN_STAMP)
+
+install-dev: $(DEV_STAMP)
 
 # Runs jobs/quickstart.toml on SQLite (./evoplat.db) and a local Ray, then says where the
 # results are and how to look at them.
-demo: $(STAMP)
-	$(BIN)/evoplat run jobs/quickstart.toml
-	$(BIN)/evoplat report quickstart --out report-quickstart.html
+demo: $(RUN_STAMP)
+	@echo "evoplat: running jobs/quickstart.toml"
+	@$(BIN)/evoplat run jobs/quickstart.toml
+	@echo "evoplat: writing report-quickstart.html"
+	@$(BIN)/evoplat report quickstart --out report-quickstart.html
 	@echo "(the evoplat command is in $(BIN): '. $(BIN)/activate' puts it on your PATH)"
 
 # The whole suite, slow end-to-end and crash tests included; Postgres must answer at
 # $(PG_URL) (it is started if it is installed here but stopped).
-test: $(STAMP)
+test: $(DEV_STAMP)
 	@.ci/ensure-postgres
 	@.ci/ensure-browser
 	@$(BIN)/python -m pytest $(PYTEST_ARGS); code=$$?; \
@@ -36,10 +54,10 @@ test: $(STAMP)
 	      "before it could print a summary; see the last test named above"; fi; \
 	  exit $$code
 
-test-fast: $(STAMP)
+test-fast: $(DEV_STAMP)
 	$(BIN)/python -m pytest -m "not slow and not crash" $(PYTEST_ARGS)
 
-bench: $(STAMP)
+bench: $(RUN_STAMP)
 	$(BIN)/python benchmarks/arrowbot_eval.py
 	$(BIN)/python benchmarks/store_rows.py
 	$(BIN)/python benchmarks/platform_overhead.py
@@ -50,7 +68,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/assembly_eval.py
 	$(BIN)/python benchmarks/assembly_scaling.py
 
-lint: $(STAMP)
+lint: $(DEV_STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	$(BIN)/mypy
@@ -61,6 +79,7 @@ lock:
 	.lock-venv/bin/python -m pip install --quiet --upgrade pip
 	.lock-venv/bin/python -m pip install --quiet -e ".[dev]"
 	.lock-venv/bin/python -m pip freeze --exclude-editable | grep -v '^evoplat' > requirements.lock
+	.lock-venv/bin/python .ci/runtime-lock.py
 	rm -rf .lock-venv
 
 clean:
