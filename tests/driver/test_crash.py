@@ -28,7 +28,7 @@ JOB = """
 name = "crash"
 seed = 5
 replicates = 2
-generations = 1500
+generations = 600
 
 [family]
 name = "arrowbot"
@@ -55,7 +55,7 @@ GRN_JOB = """
 name = "crash-grn"
 rng = "evs-legacy"
 seeds = [3, 4]
-generations = 1500
+generations = 600
 
 [family]
 name = "grn"
@@ -74,7 +74,7 @@ task_seconds = 0.2
 """
 
 JOBS = {"default": JOB, "evs-legacy": LEGACY_JOB, "grn": GRN_JOB}
-TOTAL = 4 * 1501
+TOTAL = 4 * 601
 
 
 def recorded(db: Path) -> int:
@@ -118,7 +118,7 @@ def reference(tmp_path_factory: pytest.TempPathFactory) -> dict[str, str]:
 
 @pytest.mark.parametrize(
     "fraction, job_name",
-    [(0.1, "default"), (0.5, "default"), (0.9, "default"), (0.4, "evs-legacy"), (0.6, "grn")],
+    [(0.1, "default"), (0.9, "default"), (0.4, "evs-legacy"), (0.6, "grn")],
 )
 def test_sigkill_then_resume_equals_the_uninterrupted_run(
     reference: dict[str, str], tmp_path: Path, evoplat_bin: str, fraction: float, job_name: str

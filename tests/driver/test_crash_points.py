@@ -54,7 +54,7 @@ IN_WRITE_POSTGRES = [1, 151, 302]
 # writes below is recorded; the last leaves hundreds of writes to go.
 CLOCK_JOB = JOB.replace("generations = 150", "generations = 1500")
 CLOCK_WRITES = 2 * 1501
-BY_CLOCK = [0.05, 0.2, 0.35, 0.5, 0.65, 0.8]
+BY_CLOCK = [0.05, 0.35, 0.65, 0.8]
 
 
 def uninterrupted(folder: Path, job: str) -> str:

@@ -85,7 +85,7 @@ def main() -> None:
     worker = threading.Thread(target=lambda: summaries.append(driver.work(experiment_id=exp.id)))
     worker.start()
     deadline = time.monotonic() + 120
-    while recorded_generations(url) < 1500:
+    while recorded_generations(url) < 900:  # of 6 x 601
         assert time.monotonic() < deadline, "the job did not get far enough"
         time.sleep(0.05)
     # Remove a node that is working a task right now, so that work is lost for certain.

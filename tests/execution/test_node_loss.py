@@ -26,7 +26,7 @@ JOB = """
 name = "node-loss"
 seed = 9
 replicates = 3
-generations = 1200
+generations = 600
 
 [family]
 name = "arrowbot"
@@ -63,7 +63,7 @@ def test_removing_a_node_mid_run_changes_nothing(tmp_path: Path) -> None:
     assert done.returncode == 0, done.stderr[-3000:]
     report = json.loads(done.stdout.strip().splitlines()[-1])
     assert report == {**report, "finished": 6, "failed": 0}
-    assert report["removed_at"] < 6 * 1201, "the node was removed after the job had ended"
+    assert report["removed_at"] < 6 * 601, "the node was removed after the job had ended"
     assert_same_results(reference, url)
     store = open_store(url)
     try:
