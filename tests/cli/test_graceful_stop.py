@@ -19,7 +19,7 @@ from evoplat.jobs import load_job
 from evoplat.store import open_store
 
 from conftest import write_job
-from dbdump import assert_same_results
+from dbdump import assert_same_results, recorded
 
 pytestmark = [pytest.mark.slow]
 
@@ -44,16 +44,6 @@ population = 30
 [execution]
 task_seconds = 0.2
 """
-
-
-def recorded(db: Path) -> int:
-    if not db.exists():
-        return 0
-    try:
-        with sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=5) as conn:
-            return int(conn.execute("SELECT count(*) FROM generations").fetchone()[0])
-    except sqlite3.OperationalError:
-        return 0
 
 
 @pytest.fixture(scope="module")

@@ -9,7 +9,6 @@ import io
 import os
 import re
 import signal
-import sqlite3
 import subprocess
 import time
 from collections import deque
@@ -23,6 +22,7 @@ from evoplat.jobs import expand, parse_job
 from evoplat.records import GenerationRecord, RunRecord
 
 from conftest import write_job
+from dbdump import recorded
 from sample_jobs import tiny_job
 
 
@@ -428,16 +428,6 @@ population = 30
 [execution]
 task_seconds = 0.2
 """
-
-
-def recorded(db: Path) -> int:
-    if not db.exists():
-        return 0
-    try:
-        with sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=5) as conn:
-            return int(conn.execute("SELECT count(*) FROM generations").fetchone()[0])
-    except sqlite3.OperationalError:
-        return 0
 
 
 @pytest.mark.slow

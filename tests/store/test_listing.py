@@ -26,7 +26,6 @@ from evoplat.errors import (
 )
 from evoplat.records import GenerationRecord, GenomeRecord, NewExperiment, NewRun
 from evoplat.store import (
-    Listing,
     SqlStore,
     _listing,
     _tables,
@@ -125,18 +124,6 @@ def wait_until(condition: Callable[[], bool], timeout: float = 30.0) -> None:
     while not condition():
         assert time.monotonic() < deadline, "timed out"
         time.sleep(0.05)
-
-
-def through_store(url: str, experiment: str | int | None = None) -> Listing:
-    """What ``evoplat status`` read before the listing reader: the SQL store, read-only."""
-    store = open_store(url, read_only=True)
-    try:
-        with store.snapshot() as reader:
-            exps = reader.experiments() if experiment is None else [reader.experiment(experiment)]
-            runs = {e.id: reader.runs(e.id) for e in exps}
-        return Listing(store.url, exps, runs, store.clock())
-    finally:
-        store.close()
 
 
 def refusal(read: Callable[[], object]) -> tuple[type[BaseException], str]:
@@ -260,14 +247,14 @@ def test_a_database_at_another_revision_is_refused_alike(db_url: str, case: str)
         engine.dispose()
     assert plain_url(db_url) is not None
     got = refusal(lambda: read_listing(db_url))
-    assert got == refusal(lambda: through_store(db_url))
+    assert got == refusal(lambda: _listing._through_store(db_url, None))
     assert got[0] is SchemaMismatchError and says in got[1]
 
 
 @pytest.mark.parametrize("ref", ["nope", "99999999999999999999999", "0", "-1", ""])
 def test_an_unknown_experiment_is_refused_alike(filled: str, ref: str) -> None:
     got = refusal(lambda: read_listing(filled, ref))
-    assert got == refusal(lambda: through_store(filled, ref))
+    assert got == refusal(lambda: _listing._through_store(filled, ref))
     assert got == (NotFoundError, f"no experiment {ref!r} (see: evoplat status)")
 
 
@@ -297,7 +284,7 @@ SQLITE_CASES = {
 def test_a_sqlite_file_that_cannot_be_read_is_refused_alike(tmp_path: Path, case: str) -> None:
     url = sqlite_case(tmp_path, case)
     got = refusal(lambda: read_listing(url))
-    assert got == refusal(lambda: through_store(url))
+    assert got == refusal(lambda: _listing._through_store(url, None))
     kind, says = SQLITE_CASES[case]
     assert got[0] is kind and says in got[1], got
     assert sorted(p.name for p in tmp_path.iterdir()) == (
@@ -309,7 +296,7 @@ def test_a_sqlite_file_that_cannot_be_read_is_refused_alike(tmp_path: Path, case
 def test_other_spellings_read_alike(tmp_path: Path, case: str) -> None:
     url = sqlite_case(tmp_path, case)
     assert (plain_url(url) is None) == ("@" in url)
-    got, want = read_listing(url), through_store(url)
+    got, want = read_listing(url), _listing._through_store(url, None)
     assert (got.url, got.experiments, got.runs) == (want.url, want.experiments, want.runs)
 
 
@@ -384,7 +371,7 @@ def test_a_postgres_server_that_refuses_is_refused_alike(case: str) -> None:
     url, kind, says = postgres_cases(base)[case]
     assert plain_url(url) is not None
     got = refusal(lambda: read_listing(url))
-    assert got == refusal(lambda: through_store(url))
+    assert got == refusal(lambda: _listing._through_store(url, None))
     assert got[0] is kind and says in got[1], got
     assert "s3cret" not in got[1]
 
@@ -397,7 +384,7 @@ def test_a_lost_postgres_session_is_tried_again(
     store = open_store(postgres_url)
     try:
         store.create_experiment(new_experiment("alpha", runs=2))
-        want = through_store(postgres_url)
+        want = _listing._through_store(postgres_url, None)
     finally:
         store.close()
     real = psycopg.connect

@@ -9,7 +9,7 @@ import math
 import os
 import signal
 import sys
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any, ParamSpec, TypeVar
@@ -197,6 +197,11 @@ def print_json(value: Any) -> None:
 def plural(count: int, noun: str) -> str:
     """``1 run``, ``2 runs``."""
     return f"{count} {noun}" if count == 1 else f"{count} {noun}s"
+
+
+def by_status(counts: Mapping[str, int]) -> str:
+    """``8 finished, 2 queued``: run counts by status, in the order of the statuses' names."""
+    return ", ".join(f"{n} {s}" for s, n in sorted(counts.items()))
 
 
 def configure_logging(verbose: int) -> None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import signal
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
@@ -19,6 +20,7 @@ from evoplat.cli._common import (
     QuietOption,
     RayAddressOption,
     WorkersOption,
+    by_status,
     cli_errors,
     db_hint,
     err,
@@ -291,7 +293,7 @@ def run(
             counts = store.run_counts(experiment.id)
             out.print(
                 "nothing to do: "
-                + ", ".join(f"{n} {s}" for s, n in sorted(counts.items()))
+                + by_status(counts)
                 + (" (runs held by live drivers)" if counts.get("running") else ""),
                 markup=False,
             )
@@ -333,7 +335,7 @@ def submit_cmd(
         else:
             out.print(
                 f'experiment "{experiment.name}" (id {experiment.id}) was submitted before: '
-                + ", ".join(f"{n} {s}" for s, n in sorted(counts.items())),
+                + by_status(counts),
                 markup=False,
             )
     finally:
@@ -392,17 +394,14 @@ def _standing(store: SqlStore, experiment_id: int | None) -> str:
     from evoplat.cli._status import effective_status
 
     now = store.clock()
-    counts: dict[str, int] = {}
-    for r in store.runs(experiment_id):
-        status = effective_status(r, now)
-        counts[status] = counts.get(status, 0) + 1
+    counts = Counter(effective_status(r, now) for r in store.runs(experiment_id))
     total = sum(counts.values())
     if total == 0:
         return "no runs"
     if len(counts) == 1:
         (status,) = counts
         return f"{plural(total, 'run')}, all {status}" if total > 1 else f"1 run, {status}"
-    text = f"{plural(total, 'run')}: " + ", ".join(f"{n} {s}" for s, n in sorted(counts.items()))
+    text = f"{plural(total, 'run')}: " + by_status(counts)
     if counts.get("running"):
         text += " (the running ones are held by live drivers)"
     if counts.get("failed"):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import time
+from collections import Counter
 from collections.abc import Iterable, Sequence
 from typing import TYPE_CHECKING, Annotated, Any
 
@@ -14,6 +15,7 @@ from rich.table import Table
 from evoplat.cli._common import (
     DbOption,
     JsonOption,
+    by_status,
     cli_errors,
     open_db,
     out,
@@ -148,10 +150,7 @@ def status(
 
 
 def _counts(statuses: Iterable[str]) -> str:
-    counts: dict[str, int] = {}
-    for st in statuses:
-        counts[st] = counts.get(st, 0) + 1
-    return ", ".join(f"{n} {s}" for s, n in sorted(counts.items()))
+    return by_status(Counter(statuses))
 
 
 def _point_text(point: dict[str, Any]) -> str:
