@@ -11,6 +11,11 @@ Why a private ``/tmp``: Ray's processes on one machine talk over unix sockets un
 ``/tmp/ray``, which do not care about network namespaces, so without it a process on one host
 would reach another host's raylet, and a test could pass for the wrong reason.
 
+The hosts run the test's own checkout and Python environment, wherever they are: a checkout or
+virtualenv under ``/tmp`` is bound into each host's private ``/tmp`` at its own path, and
+commands run in the network's shared folder (under ``/var/tmp``, mode 755), which every user
+can enter: ``runuser -u postgres`` in a checkout under a mode-700 home would fail in ``getcwd``.
+
 Nothing here touches the root namespace's interfaces, routes or files: the network's
 interfaces live only inside its own namespaces, and :meth:`Network.close` kills every process
 in them and deletes them, whatever state a test left them in.
@@ -19,33 +24,64 @@ in them and deletes them, whatever state a test left them in.
 from __future__ import annotations
 
 import contextlib
+import functools
 import itertools
 import os
 import re
+import shlex
 import shutil
 import signal
 import subprocess
+import sys
 import tempfile
-import time
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
 import psutil
 
+from waiting import BACKSTOP, ProcessGone, log_tail, wait_until
+
 _NETWORKS = itertools.count()
-VENV_BIN = str(Path(__file__).resolve().parents[1] / ".venv" / "bin")
+CHECKOUT = Path(__file__).resolve().parents[1]
+# The environment the tests run in (not necessarily CHECKOUT/.venv): the hosts run the same.
+VENV_BIN = str(Path(sys.executable).absolute().parent)
 
 
+@functools.cache
 def available() -> str | None:
-    """Why hosts cannot be made here (``None`` when they can): they need root, iproute2,
-    nsenter and unshare."""
+    """Why hosts cannot be made here, in one line (``None`` when they can): they need root,
+    iproute2's ``ip netns``, nsenter and unshare, and the right to make namespaces (which a
+    container may withhold even from root). Tried once, on a namespace made and deleted."""
     if os.geteuid() != 0:
-        return "network namespaces need root"
+        return "network namespaces need root (the tests run as an unprivileged user)"
     for tool in ("ip", "nsenter", "unshare"):
         if shutil.which(tool) is None:
             return f"{tool} is not installed"
+    probe = f"evp{os.getpid()}n{next(_NETWORKS)}-probe"  # removed as a leftover if we die
+    steps = [
+        ["ip", "netns", "add", probe],
+        ["ip", "netns", "exec", probe, "unshare", "--mount", "--uts", "--propagation",
+         "private", "--pid", "--fork", "--mount-proc", "true"],
+    ]  # fmt: skip
+    try:
+        for step in steps:
+            done = subprocess.run(step, capture_output=True, text=True, check=False)
+            if done.returncode != 0:
+                said = (done.stderr.strip().splitlines() or [f"exit {done.returncode}"])[-1]
+                return f"`{' '.join(step[:3])}` fails here: {said}"
+    finally:
+        subprocess.run(["ip", "netns", "delete", probe], capture_output=True, check=False)
     return None
+
+
+def _under_tmp() -> list[Path]:
+    """The folders of the checkout and its Python environment that a private ``/tmp`` would
+    hide, outermost only (both the paths as named and as resolved, for symlinked ones)."""
+    named = [CHECKOUT, Path(sys.prefix), Path(sys.base_prefix), Path(VENV_BIN)]
+    found = {p for path in named for p in (path.absolute(), path.resolve())}
+    hidden = sorted(p for p in found if p.is_relative_to("/tmp") and p != Path("/tmp"))
+    return [p for p in hidden if not any(p != q and p.is_relative_to(q) for q in hidden)]
 
 
 def _as_user(user: str | None, argv: Sequence[str]) -> list[str]:
@@ -81,15 +117,10 @@ class Host:
         # A default route through the switch, as a real host has one: Ray finds its own
         # address by asking the kernel which source it would use toward a public address.
         _ip("-n", self.netns, "route", "add", "default", "dev", "eth0")
-        script = (
-            f"hostname {self.name} && mount --bind {hosts_file} /etc/hosts && "
-            + (
-                "mount -t tmpfs -o size=4g,mode=1777 evoplat-host /tmp && "
-                if self.network.private_tmp
-                else ""
-            )
-            + "echo ready && exec sleep infinity"
-        )
+        steps = [f"hostname {self.name}", f"mount --bind {shlex.quote(str(hosts_file))} /etc/hosts"]
+        if self.network.private_tmp:
+            steps += self._private_tmp()
+        script = " && ".join([*steps, "echo ready", "exec sleep infinity"])
         self._holder = subprocess.Popen(
             ["ip", "netns", "exec", self.netns, *self.network.unshare, "sh", "-c", script],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
@@ -103,15 +134,29 @@ class Host:
         children = psutil.Process(self._holder.pid).children()
         self._init = children[0].pid if children else self._holder.pid
 
+    def _private_tmp(self) -> list[str]:
+        """Shell steps that mount a fresh tmpfs on ``/tmp`` with the checkout and its Python
+        environment bound into it at their own paths (see the module docstring). The tmpfs is
+        filled at a staging folder, then moved onto ``/tmp``: once mounted there, the folders
+        to bind would be hidden."""
+        stage = self.network.shared / f"tmp-{self.name}"
+        stage.mkdir()
+        steps = [f"mount -t tmpfs -o size=4g,mode=1777 evoplat-host {shlex.quote(str(stage))}"]
+        for folder in _under_tmp():
+            inside = shlex.quote(str(stage / folder.relative_to("/tmp")))
+            steps += [f"mkdir -p {inside}", f"mount --bind {shlex.quote(str(folder))} {inside}"]
+        return [*steps, f"mount --move {shlex.quote(str(stage))} /tmp"]
+
     @property
     def pid(self) -> int:
         """The holder's process id (in the test's PID namespace)."""
         return self._init
 
     def command(self, argv: Sequence[str]) -> list[str]:
-        """``argv`` as a command that runs on this host."""
+        """``argv`` as a command that runs on this host, in the network's shared folder."""
         spaces = ["-m", "-n", "-u", "-p"] if self.network.own_pids else ["-m", "-n", "-u"]
-        return ["nsenter", "-t", str(self.pid), *spaces, f"--wd={os.getcwd()}", "--", *argv]
+        where = f"--wd={self.network.shared}"
+        return ["nsenter", "-t", str(self.pid), *spaces, where, "--", *argv]
 
     def env(self, extra: dict[str, str] | None = None) -> dict[str, str]:
         """The environment of a command on this host: the test's, with .venv/bin first."""
@@ -146,13 +191,15 @@ class Host:
         self, argv: Sequence[str], *, log: Path, env: dict[str, str] | None = None,
         user: str | None = None,
     ) -> subprocess.Popen[str]:  # fmt: skip
-        """Start ``argv`` on this host in the background, its output going to ``log``."""
+        """Start ``argv`` on this host in the background, its output going to ``log`` (which
+        :meth:`Network.wait_for` shows when a wait on it fails)."""
         with open(log, "w") as out:
             proc = subprocess.Popen(
                 self.command(_as_user(user, argv)), stdout=out, stderr=subprocess.STDOUT, text=True,
                 env=self.env(env), stdin=subprocess.DEVNULL, start_new_session=True,
             )  # fmt: skip
         self.network.processes.append(proc)
+        self.network.logs[proc.pid] = (f"`{shlex.join(argv)}` on {self.name}", log)
         return proc
 
     def link(self, up: bool) -> None:
@@ -202,6 +249,7 @@ class Network:
         self.subnet = subnet
         self.ns_created: list[str] = []
         self.processes: list[subprocess.Popen[str]] = []
+        self.logs: dict[int, tuple[str, Path]] = {}  # pid of a popen: (what it is, its log)
         self.hosts: dict[str, Host] = {}
         self._folder = Path(tempfile.mkdtemp(prefix="evoplat-hosts-", dir="/var/tmp"))
         (self._folder / f"owner-{os.getpid()}").touch()
@@ -243,6 +291,27 @@ class Network:
     def __getitem__(self, name: str) -> Host:
         return self.hosts[name]
 
+    def wait_for(
+        self, what: str, condition: Callable[[], object], seconds: float = BACKSTOP, *,
+        processes: Sequence[subprocess.Popen[str]] = (),
+    ) -> None:  # fmt: skip
+        """Wait until ``condition()`` is true (:func:`waiting.wait_until`). Fails at once when
+        one of ``processes`` (started with :meth:`Host.popen`) has exited, naming it, and
+        after ``seconds`` otherwise; either way with the last lines of each one's log."""
+        try:
+            wait_until(condition, what, seconds, processes=processes)
+        except AssertionError as error:
+            gone = [
+                f"{self.logs[p.pid][0]} exited (code {p.returncode})"
+                for p in processes
+                if p.poll() is not None
+            ]
+            said = "; ".join(gone) + f", before {what}" if gone else str(error)
+            for proc in processes:
+                name, log = self.logs[proc.pid]
+                said += f"\n--- the log of {name} ({log}) ends:\n{log_tail(log)}"
+            raise (ProcessGone if gone else AssertionError)(said) from None
+
     def close(self) -> None:
         """Kill every process on every host, delete the namespaces and the shared folder."""
         for proc in self.processes:
@@ -278,15 +347,6 @@ def remove_leftovers() -> None:
             int(next(folder.glob("owner-*")).name.removeprefix("owner-"))
         ):
             shutil.rmtree(folder, ignore_errors=True)
-
-
-def wait_for(what: str, condition: Callable[[], object], seconds: float = 120) -> None:
-    """Wait until ``condition()`` is true; fail naming ``what`` after ``seconds``."""
-    deadline = time.monotonic() + seconds
-    while not condition():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {seconds:.0f} s waiting for {what}")
-        time.sleep(0.2)
 
 
 @contextlib.contextmanager

@@ -15,27 +15,33 @@ that its commands run unchanged:
 Every process of a host runs with compose's environment (``EVOPLAT_DB``, the Ray token). The
 cluster is made once per module and rebuilt when a test has broken it (cut a worker off).
 The test modules import the fixtures (``cluster_factory``, ``cluster_fixture``,
-``shared_folder``).
+``shared_folder``, ``namespace_hosts``). Where the hosts cannot be made (not root, no
+``ip netns``, no Postgres server binaries), the tests skip with one line saying what is missing.
 """
 
 from __future__ import annotations
 
+import contextlib
 import glob
+import pwd
 import secrets
+import shutil
 import subprocess
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 
 import pytest
 
 import netns_hosts
 from cluster_commands import compose, service_command, shell_steps
-from netns_hosts import Host, Network, wait_for
+from netns_hosts import Host, Network
+from waiting import BACKSTOP, log_tail
 
 HOSTS = ("postgres", "ray-head", "worker1", "worker2", "driver1", "driver2")
 WORKERS = ("worker1", "worker2")
 DRIVERS = ("driver1", "driver2")
 DATA = "/tmp/pgdata"  # on the postgres host's private /tmp
+TESTS = Path(__file__).resolve().parents[1]
 
 
 def _postgres_bin() -> Path | None:
@@ -44,9 +50,17 @@ def _postgres_bin() -> Path | None:
 
 
 def unavailable() -> str | None:
+    """Why the cluster cannot be made here, in one line (``None`` when it can)."""
     why = netns_hosts.available()
     if why is None and _postgres_bin() is None:
         why = "the Postgres server binaries (initdb) are not installed"
+    if why is None and shutil.which("runuser") is None:
+        why = "runuser is not installed (Postgres runs as the postgres user)"
+    if why is None:
+        try:
+            pwd.getpwnam("postgres")
+        except KeyError:
+            why = "there is no postgres user to run the Postgres server as"
     return why
 
 
@@ -65,12 +79,21 @@ class Cluster:
         self.url = self.env["EVOPLAT_DB"]  # compose's URL: user, password, host postgres
         self.broken = False
         self._postgres: subprocess.Popen[str] | None = None
+        self.ray: dict[str, subprocess.Popen[str]] = {}  # the `ray start --block` of each host
 
     def __getitem__(self, name: str) -> Host:
         return self.net[name]
 
     def log(self, name: str) -> Path:
         return self.logs / f"{name}.log"
+
+    def wait(
+        self, what: str, condition: Callable[[], object], seconds: float = BACKSTOP, *,
+        processes: Sequence[subprocess.Popen[str]] = (),
+    ) -> None:  # fmt: skip
+        """Wait until ``condition()`` holds, failing at once (with their logs' last lines) if
+        one of ``processes`` exits first: :meth:`Network.wait_for`."""
+        self.net.wait_for(what, condition, seconds, processes=processes)
 
     # -- start-up ---------------------------------------------------------------------------
 
@@ -112,7 +135,8 @@ class Cluster:
              "-c", "unix_socket_directories=/tmp", "-c", "port=5432"],
             log=self.log("postgres"), user="postgres",
         )  # fmt: skip
-        wait_for("the Postgres server", self._postgres_answers, 60)
+        self.wait("the Postgres server to answer", self._postgres_answers,
+                  processes=[self._postgres])  # fmt: skip
         if not self._database_exists():
             db.run([f"{self._bindir}/createdb", "-h", "/tmp", "-U", self._user, "evoplat"])
 
@@ -137,12 +161,15 @@ class Cluster:
         self._postgres.wait(timeout=60)
 
     def _start_ray(self, name: str, argv: list[str], what: str) -> None:
-        self[name].popen(argv, log=self.log(name), env=self.env)
-        wait_for(what, lambda: "Ray runtime started" in self.log(name).read_text(), 180)
+        proc = self[name].popen(argv, log=self.log(name), env=self.env)
+        self.ray[name] = proc
+        self.wait(f"{what} to start", lambda: "Ray runtime started" in self.log(name).read_text(),
+                  processes=[proc])  # fmt: skip
 
     def wait_for_nodes(self, count: int) -> None:
         """Wait until the head counts ``count`` alive nodes."""
-        wait_for(f"{count} Ray nodes", lambda: self.alive_nodes() == count, 180)
+        self.wait(f"{count} Ray nodes", lambda: self.alive_nodes() == count,
+                  processes=list(self.ray.values()))  # fmt: skip
 
     def alive_nodes(self) -> int:
         script = (
@@ -166,9 +193,42 @@ class Cluster:
 
     def python(self, code: str, *args: str, host: str = "driver1") -> str:
         """Run Python ``code`` (tests/ on its path) on a host; its standard output."""
-        env = {**self.env, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+        env = {**self.env, "PYTHONPATH": str(TESTS)}
         done = self[host].run([f"{netns_hosts.VENV_BIN}/python", "-c", code, *args], env=env)
         return done.stdout
+
+    @contextlib.contextmanager
+    def generation_writes_held(self) -> Iterator[None]:
+        """For the length of the block no driver can record a generation, so no run can end:
+        a session (on driver1) holds the ``generations`` table in EXCLUSIVE mode, which lets
+        reads and claims go on but makes every generation's write wait. What drivers started
+        in the block hold is then a state, not a race of their speeds. The writes go on, in
+        order, when the block ends. (Runs' rows stay locked by the waiting writes, so their
+        heartbeats wait too: drivers started here need a lease longer than the block.)"""
+        release = self.net.shared / f"release-{secrets.token_hex(4)}"
+        log = self.log(release.name)
+        code = (
+            "import sys; from pathlib import Path; import sqlalchemy as sa; "
+            "from waiting import wait_until\n"
+            "with sa.create_engine(sys.argv[1]).connect() as conn:\n"
+            "    conn.execute(sa.text('LOCK TABLE generations IN EXCLUSIVE MODE'))\n"
+            "    print('generations locked', flush=True)\n"
+            "    wait_until(Path(sys.argv[2]).exists, 'the release', 1800)\n"
+            "    conn.commit()\n"
+            "print('generations released', flush=True)\n"
+        )
+        locker = self["driver1"].popen(
+            [f"{netns_hosts.VENV_BIN}/python", "-c", code, self.url, str(release)],
+            log=log, env={**self.env, "PYTHONPATH": str(TESTS)},
+        )  # fmt: skip
+        self.wait("the generations table to be locked",
+                  lambda: "generations locked" in log.read_text(), processes=[locker])  # fmt: skip
+        try:
+            yield
+        finally:
+            release.touch()
+            self.wait("the lock to be released", lambda: locker.poll() is not None)
+            assert locker.returncode == 0, log_tail(log)
 
     def query(self, sql: str, host: str = "driver1") -> list[list[object]]:
         """Rows of ``sql`` on the cluster's database, asked from ``host``."""
@@ -188,6 +248,14 @@ class Cluster:
             "assert_same_results(sys.argv[1], sys.argv[2], sys.argv[3])",
             reference, self.url, experiment,
         )  # fmt: skip
+
+
+@pytest.fixture(name="namespace_hosts")
+def namespace_hosts() -> None:
+    """Skip, saying why in one line, where namespace hosts cannot be made."""
+    why = netns_hosts.available()
+    if why:
+        pytest.skip(f"no namespace hosts here: {why}")
 
 
 @pytest.fixture(scope="module", name="_cluster_factory")

@@ -15,39 +15,30 @@ from pathlib import Path
 import pytest
 
 from cluster_commands import service_command, shell_steps
-from namespace_cluster import Cluster, cluster_factory, cluster_fixture, shared_folder  # noqa: F401
-from netns_hosts import network, wait_for
+from namespace_cluster import (  # noqa: F401
+    DRIVERS,
+    Cluster,
+    cluster_factory,
+    cluster_fixture,
+    namespace_hosts,
+    shared_folder,
+)
+from netns_hosts import network
+from ray_workers import busy_ray_workers
+from sample_jobs import long_job
 
 pytestmark = [pytest.mark.slow, pytest.mark.crash, pytest.mark.cluster]
 
-JOB = """
-[experiment]
-name = "{name}"
-seed = {seed}
-replicates = 2
-generations = {generations}
-
-[family]
-name = "arrowbot"
-segments = 3
-
-[algorithm]
-name = "stochastic-pareto"
-population = 30
-
-[sweep]
-"family.p_morphology" = [0.0, 0.2]
-
-[execution]
-task_seconds = 0.3
-"""
 RUNS = 4
 LEASE = "6"
+# Longer than any wait while generation writes are held (Cluster.generation_writes_held), in
+# which heartbeats wait too: no lease may expire then, or a claim would end the holder's sessions.
+HELD_LEASE = "1800"
 
 
 def job(folder: Path, name: str, seed: int, generations: int = 300) -> Path:
     path = folder / f"{name}.toml"
-    path.write_text(JOB.format(name=name, seed=seed, generations=generations).lstrip())
+    path.write_text(long_job(name, seed, generations, task_seconds=0.3).lstrip())
     return path
 
 
@@ -63,14 +54,41 @@ def reference(evoplat_bin: str, job_file: Path) -> str:
 
 
 def finished(cluster: Cluster, drivers: list[subprocess.Popen[str]], seconds: float = 600) -> None:
-    """Wait for the drivers to exit, and assert they exited cleanly."""
-    for name, proc in zip(("driver1", "driver2"), drivers, strict=False):
-        try:
-            code = proc.wait(timeout=seconds)
-        except subprocess.TimeoutExpired:
-            raise AssertionError(f"{name} still working after {seconds:.0f} s:\n"
-                                 + said(cluster, name)) from None  # fmt: skip
-        assert code == 0, said(cluster, name)
+    """Wait for ``drivers`` (driver1's, then driver2's) to exit, and assert they exited
+    cleanly; one exiting with an error fails the wait at once."""
+    named = dict(zip(DRIVERS, drivers, strict=False))
+
+    def over() -> bool:
+        codes = [proc.poll() for proc in drivers]
+        return None not in codes or any(code not in (None, 0) for code in codes)
+
+    try:
+        cluster.wait("the drivers to finish", over, seconds)
+    except AssertionError as error:
+        working = [name for name, proc in named.items() if proc.poll() is None]
+        raise AssertionError(
+            f"{error}: still working: {', '.join(working)}\n"
+            + "\n".join(f"--- {name}:\n{said(cluster, name)}" for name in working)
+        ) from None
+    for name, proc in named.items():
+        assert proc.returncode == 0, f"{name} exited {proc.returncode}:\n{said(cluster, name)}"
+
+
+def two_drivers_holding_runs(cluster: Cluster, experiment: str) -> list[subprocess.Popen[str]]:
+    """driver1 and driver2 working ``experiment`` (at most 2 runs each), both holding runs.
+    Without a gate, whichever attaches first could finish its runs and take the others
+    before the other attached. So they start while no generation can be written: neither can
+    end a run, each takes a share, and the writes go on once both hold runs."""
+    with cluster.generation_writes_held():
+        drivers = [
+            cluster.work(name, "--max-held", "2", "--lease-seconds", HELD_LEASE) for name in DRIVERS
+        ]
+        cluster.wait(
+            "both drivers to hold runs",
+            lambda: set(held_by(cluster, experiment).values()) == set(DRIVERS),
+            processes=drivers,
+        )
+    return drivers
 
 
 def said(cluster: Cluster, driver: str) -> str:
@@ -112,7 +130,8 @@ def test_a_driver_on_a_host_that_is_not_a_ray_node_is_told_how_to_attach(
     assert cluster.env["RAY_AUTH_TOKEN"] not in done.stderr + done.stdout
 
 
-def test_a_cluster_without_cpus_is_waited_for_saying_so_then_given_up_on(tmp_path: Path) -> None:
+@pytest.mark.usefixtures("namespace_hosts")
+def test_a_cluster_without_cpus_is_waited_for_saying_so_then_given_up_on() -> None:
     """A head and a driver node without CPUs (the workers not yet joined, or unable to reach
     the head) would take the work and never start it, saying nothing - what a 0-CPU driver
     node with ``auto`` hung on when its workers could not resolve the head's name. evoplat
@@ -123,8 +142,10 @@ def test_a_cluster_without_cpus_is_waited_for_saying_so_then_given_up_on(tmp_pat
         logs = net.shared
         job_file = job(logs, "cpuless", seed=2, generations=3)
         head = [w for w in service_command("ray-head") if not w.startswith("--dashboard")]
-        net["ray-head"].popen(head, log=logs / "head.log", env=token)
-        wait_for("the head", lambda: "Ray runtime started" in (logs / "head.log").read_text())
+        started = net["ray-head"].popen(head, log=logs / "head.log", env=token)
+        net.wait_for("the head to start",
+                     lambda: "Ray runtime started" in (logs / "head.log").read_text(),
+                     processes=[started])  # fmt: skip
         join, work = shell_steps(service_command("driver"))
         net["driver"].run(join, env=token)
         run = ["evoplat", "run", str(job_file), *work[2:], "--quiet"]
@@ -138,9 +159,15 @@ def test_a_cluster_without_cpus_is_waited_for_saying_so_then_given_up_on(tmp_pat
         assert "no Ray worker joined the cluster in 2 s" in last, given_up.stderr
 
         waiting = net["driver"].popen([*run, "--db", db], log=logs / "waiting.log", env=token)
-        wait_for("the driver to wait", lambda: "no CPUs yet" in (logs / "waiting.log").read_text())
-        net["worker"].popen(service_command("ray-worker"), log=logs / "worker.log", env=token)
-        assert waiting.wait(timeout=300) == 0, (logs / "waiting.log").read_text()
+        net.wait_for("the driver to wait",
+                     lambda: "no CPUs yet" in (logs / "waiting.log").read_text(),
+                     processes=[waiting, started])  # fmt: skip
+        worker = net["worker"].popen(
+            service_command("ray-worker"), log=logs / "worker.log", env=token
+        )
+        net.wait_for("the driver to finish", lambda: waiting.poll() is not None,
+                     processes=[started, worker])  # fmt: skip
+        assert waiting.returncode == 0, (logs / "waiting.log").read_text()
 
 
 def test_a_sweep_worked_by_two_drivers_equals_it_run_inline(
@@ -149,16 +176,8 @@ def test_a_sweep_worked_by_two_drivers_equals_it_run_inline(
     job_file = job(shared, "sweep", seed=31)
     expected = reference(evoplat_bin, job_file)
     cluster.evoplat("submit", str(job_file), host="driver2")
-    drivers = [cluster.work(name, "--max-held", "2") for name in ("driver1", "driver2")]
-    seen: set[str] = set()
-
-    def both_hold_runs() -> bool:
-        seen.update(held_by(cluster, "sweep", host="driver1").values())
-        return seen == {"driver1", "driver2"} or all(d.poll() is not None for d in drivers)
-
-    wait_for("both drivers to hold runs", both_hold_runs, 300)
+    drivers = two_drivers_holding_runs(cluster, "sweep")  # fails unless both hold runs
     finished(cluster, drivers)
-    assert seen == {"driver1", "driver2"}
     cluster.same_results(expected, "sweep")
 
 
@@ -172,24 +191,26 @@ def test_a_driver_cut_off_from_the_database_past_its_lease_loses_its_runs_and_no
     expected = reference(evoplat_bin, job_file)
     cluster.evoplat("submit", str(job_file))
     first = cluster.work("driver1", "--max-held", str(RUNS), "--lease-seconds", LEASE)
-    wait_for("driver1 to hold every run", lambda: len(held_by(cluster, "cutoff")) == RUNS, 300)
-    wait_for("generations recorded", lambda: recorded(cluster, "cutoff") >= RUNS * 5, 300)
+    cluster.wait("driver1 to hold every run", lambda: len(held_by(cluster, "cutoff")) == RUNS,
+                 processes=[first])  # fmt: skip
+    cluster.wait("generations recorded", lambda: recorded(cluster, "cutoff") >= RUNS * 5,
+                 processes=[first])  # fmt: skip
     postgres = cluster["postgres"].address
     cluster["driver1"].run(["ip", "route", "add", "blackhole", f"{postgres}/32"])
     try:
-        wait_for(
+        cluster.wait(
             "driver1's leases to expire",
             lambda: expired_leases(cluster, "cutoff") == RUNS,
-            120,
+            processes=[first],
         )
         second = cluster.work("driver2", "--max-held", str(RUNS), "--lease-seconds", LEASE)
-        wait_for(
+        cluster.wait(
             "driver2 to take the runs",
             lambda: (
                 set(held_by(cluster, "cutoff", host="driver2").values()) == {"driver2"}
                 and len(held_by(cluster, "cutoff", host="driver2")) == RUNS
             ),
-            120,
+            processes=[first, second],
         )
     finally:
         cluster["driver1"].run(["ip", "route", "del", "blackhole", f"{postgres}/32"])
@@ -208,17 +229,18 @@ def test_the_database_restarting_mid_run_is_waited_for(
     job_file = job(shared, "restart", seed=33)
     expected = reference(evoplat_bin, job_file)
     cluster.evoplat("submit", str(job_file))
-    drivers = [cluster.work(name, "--max-held", "2") for name in ("driver1", "driver2")]
-    wait_for("generations recorded", lambda: recorded(cluster, "restart") >= RUNS * 5, 300)
+    drivers = two_drivers_holding_runs(cluster, "restart")  # both must be writing
+    cluster.wait("generations recorded", lambda: recorded(cluster, "restart") >= RUNS * 5,
+                 processes=drivers)  # fmt: skip
     before = recorded(cluster, "restart")
     cluster.stop_postgres()
     try:
-        wait_for(
+        cluster.wait(
             "a driver to notice the database is gone",
             lambda: any("trying again" in cluster.log(f"work-{n}").read_text()
                         or "heartbeat failed" in cluster.log(f"work-{n}").read_text()
-                        for n in ("driver1", "driver2")),
-            120,
+                        for n in DRIVERS),
+            processes=drivers,
         )  # fmt: skip
     finally:
         cluster.start_postgres()
@@ -237,9 +259,11 @@ def test_a_worker_host_cut_off_mid_run_changes_nothing_but_is_recorded(
     job_file = job(shared, "workerloss", seed=34)
     expected = reference(evoplat_bin, job_file)
     cluster.evoplat("submit", str(job_file))
-    drivers = [cluster.work(name, "--max-held", "2") for name in ("driver1", "driver2")]
-    wait_for("generations recorded", lambda: recorded(cluster, "workerloss") >= RUNS * 2, 300)
-    wait_for("worker2 to evaluate", lambda: evaluating(cluster, "worker2"), 120)
+    drivers = [cluster.work(name, "--max-held", "2") for name in DRIVERS]
+    cluster.wait("generations recorded", lambda: recorded(cluster, "workerloss") >= RUNS * 2,
+                 processes=drivers)  # fmt: skip
+    cluster.wait("worker2 to evaluate", lambda: evaluating(cluster, "worker2"),
+                 processes=[*drivers, cluster.ray["worker2"]])  # fmt: skip
     cluster.broken = True  # the next test gets a new cluster
     cluster["worker2"].link(up=False)
     cut = time.monotonic()
@@ -286,12 +310,4 @@ def failures(cluster: Cluster, experiment: str) -> int:
 
 def evaluating(cluster: Cluster, name: str) -> bool:
     """Whether a Ray worker process of host ``name`` runs an evaluation task now."""
-    import psutil
-
-    for pid in cluster[name].pids():
-        try:
-            if psutil.Process(pid).cmdline()[0].startswith(("ray::_advance", "ray::_evaluate")):
-                return True
-        except (psutil.Error, IndexError):
-            continue
-    return False
+    return bool(busy_ray_workers(cluster[name].pids()))

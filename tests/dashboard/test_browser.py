@@ -1,5 +1,9 @@
 """The report and the dashboard in a real browser: Debian's chromium driven by Playwright.
 
+Every wait is for a state of the page (an element, a text, a figure drawn), with the shared
+backstop of tests/waiting.py instead of Playwright's 30 s: a loaded machine makes them slower,
+never failed.
+
 Screenshots are written to ``$EVOPLAT_SCREENSHOTS`` when it is set (to look at them), else to
 the test's temporary folder.
 """
@@ -17,10 +21,14 @@ import pytest
 
 from conftest import write_job
 from served import JOB, serve, stop
+from waiting import BACKSTOP, log_tail
 
 pytestmark = pytest.mark.slow
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+WAIT_MS = BACKSTOP * 1000
+"""Playwright's timeout for every wait, launch and navigation (milliseconds): a backstop for a
+hang, not a pace the page must keep."""
 
 # Every plotly figure on the page, with how many traces and points it drew (_fullData: the
 # traces as plotly.js decoded them; numpy arrays arrive base64-encoded in `data`).
@@ -47,15 +55,17 @@ def browser() -> Iterator[Any]:
     assert Path(CHROMIUM).exists(), "make test installs Debian's chromium"
     with sync_playwright() as p:
         launched = p.chromium.launch(
-            executable_path=CHROMIUM, args=["--no-sandbox", "--disable-gpu"]
+            executable_path=CHROMIUM, args=["--no-sandbox", "--disable-gpu"], timeout=WAIT_MS
         )
         yield launched
         launched.close()
 
 
 def watched(browser: Any) -> tuple[Any, list[str]]:
-    """A new page, and the list its console errors and uncaught exceptions go to."""
+    """A new page, waiting up to the backstop for what it is asked to wait for, and the list its
+    console errors and uncaught exceptions go to."""
     page = browser.new_page(viewport={"width": 1400, "height": 1000})
+    page.set_default_timeout(WAIT_MS)
     errors: list[str] = []
     page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
     page.on("pageerror", lambda e: errors.append(str(e)))
@@ -67,18 +77,21 @@ def test_the_report_renders_with_data_in_every_figure(
 ) -> None:
     job = write_job(tmp_path, JOB)
     run = [evoplat_bin, "run", str(job), "--inline", "-q", "--db", sqlite_url]
-    assert subprocess.run(run, capture_output=True, timeout=300).returncode == 0
+    assert subprocess.run(run, capture_output=True, timeout=BACKSTOP).returncode == 0
     out = tmp_path / "report.html"
     made = subprocess.run(
         [evoplat_bin, "report", "dash", "--out", str(out), "--db", sqlite_url],
         capture_output=True,
         text=True,
-        timeout=300,
+        timeout=BACKSTOP,
     )
     assert made.returncode == 0, made.stderr
     page, errors = watched(browser)
     page.goto(out.as_uri())
     expected = out.read_text().count('data-figure="')
+    # Ready when plotly has set up every figure (it marks a figure js-plotly-plot after reading
+    # its traces into _fullData); what they hold is checked after, so a figure drawn empty
+    # fails at once.
     page.wait_for_function(f"document.querySelectorAll('.js-plotly-plot').length === {expected}")
     figures = page.evaluate(FIGURES_HAVE_DATA)
     assert len(figures) == expected >= 8
@@ -95,7 +108,9 @@ def test_the_dashboard_is_live(
     driver writes them, and moves the generation slider."""
     job = write_job(tmp_path, JOB.replace("generations = 6", "generations = 40"))
     submitted = subprocess.run(
-        [evoplat_bin, "submit", str(job), "--db", sqlite_url], capture_output=True, timeout=120
+        [evoplat_bin, "submit", str(job), "--db", sqlite_url],
+        capture_output=True,
+        timeout=BACKSTOP,
     )
     assert submitted.returncode == 0
     served = serve(evoplat_bin, "--db", sqlite_url)
@@ -111,17 +126,18 @@ def test_the_dashboard_is_live(
         page.click("#runs tr:nth-child(2) a")
         page.wait_for_function("document.getElementById('facts').textContent.includes('queued')")
         assert page.input_value("#slider") == "0"
-        # Now a driver writes: the open page follows without a reload.
-        worker = subprocess.Popen(
-            [evoplat_bin, "work", "--inline", "-q", "--db", sqlite_url],
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.PIPE,
-        )
-        page.wait_for_function(
-            "Number(document.getElementById('slider').max) >= 40", timeout=240_000
-        )
+        # Now a driver writes: the open page follows without a reload. The driver is waited
+        # for first, so that one that fails fails the test at once.
+        log = tmp_path / "work.log"
+        with log.open("w") as stderr:
+            worker = subprocess.Popen(
+                [evoplat_bin, "work", "--inline", "-q", "--db", sqlite_url],
+                stdout=subprocess.DEVNULL,
+                stderr=stderr,
+            )
+        assert worker.wait(timeout=BACKSTOP) == 0, log_tail(log)
+        page.wait_for_function("Number(document.getElementById('slider').max) >= 40")
         page.wait_for_function("document.getElementById('shown').textContent === '40'")
-        assert worker.wait(timeout=240) == 0
         page.screenshot(path=str(shots(tmp_path) / "dashboard-run.png"), full_page=True)
         page.eval_on_selector(
             "#slider", "el => { el.value = 7; el.dispatchEvent(new Event('input')); }"

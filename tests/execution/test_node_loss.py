@@ -11,13 +11,11 @@ from pathlib import Path
 
 import pytest
 
-from evoplat.driver import Driver, submit
-from evoplat.execution import InlineExecutor
-from evoplat.jobs import load_job
 from evoplat.store import open_store
 
 from conftest import ROOT, write_job
-from dbdump import assert_same_results
+from dbdump import assert_same_results, undisturbed
+from waiting import BACKSTOP
 
 pytestmark = [pytest.mark.slow, pytest.mark.ray, pytest.mark.crash]
 
@@ -26,7 +24,7 @@ JOB = """
 name = "node-loss"
 seed = 9
 replicates = 3
-generations = 600
+generations = 100
 
 [family]
 name = "arrowbot"
@@ -40,35 +38,38 @@ population = 30
 "family.p_morphology" = [0.0, 0.2]
 
 [execution]
-task_seconds = 0.3
+# Segments of one or two generations of one run whatever the machine's speed: hundreds of
+# tasks, so that a task is running whenever a node is looked for.
+unit = "segment"
+task_seconds = 0.001
 """
 
 
 def test_removing_a_node_mid_run_changes_nothing(tmp_path: Path) -> None:
     job = write_job(tmp_path, JOB)
-    reference = f"sqlite:///{tmp_path / 'reference.db'}"
-    store = open_store(reference)
-    exp, _ = submit(store, load_job(job))
-    Driver(store, InlineExecutor()).work(experiment_id=exp.id)
-    store.close()
+    reference = undisturbed(tmp_path, job)
 
     url = f"sqlite:///{tmp_path / 'cluster.db'}"
+    tests = str(ROOT / "tests")  # node_loss.py imports the tests' helpers
+    path = os.pathsep.join([tests, *filter(None, [os.environ.get("PYTHONPATH")])])
     done = subprocess.run(
         [sys.executable, str(ROOT / "tests" / "execution" / "node_loss.py"), str(job), url],
         capture_output=True,
         text=True,
-        timeout=600,
-        env={**os.environ, "RAY_USAGE_STATS_ENABLED": "0"},
+        timeout=2 * BACKSTOP,
+        env={**os.environ, "RAY_USAGE_STATS_ENABLED": "0", "PYTHONPATH": path},
     )
     assert done.returncode == 0, done.stderr[-3000:]
     report = json.loads(done.stdout.strip().splitlines()[-1])
-    assert report == {**report, "finished": 6, "failed": 0}
-    assert report["removed_at"] < 6 * 601, "the node was removed after the job had ended"
+    assert report == {**report, "finished": 6, "failed": 0, "generations": 6 * 101}
+    assert report["removed_at"] < report["generations"], "the node was lost after the job ended"
     assert_same_results(reference, url)
     store = open_store(url)
     try:
         failures = [f for r in store.runs() for f in store.rows("failures", [r.id])]
     finally:
         store.close()
-    # The tasks in flight on the lost node were recorded and done again elsewhere.
+    # The task in flight on the lost node was recorded and done again elsewhere.
     assert failures and all(f[2] is None for f in failures), failures
+    lost = ("NodeDiedError: ", "WorkerCrashedError: ")  # whichever Ray notices first
+    assert all(str(f[5]).startswith(lost) for f in failures), failures

@@ -1,33 +1,35 @@
 """Ray workers killed during evaluation: the run completes with the results of an undisturbed
-run, and every lost task is recorded (which worker, what Ray said) and done again."""
+run, and every lost task is recorded (which worker, what Ray said) and done again.
+
+Each victim is caught in the middle of a task and held there (stopped) before it is killed
+(tests/ray_workers.py), so every kill loses exactly one task however fast the machine is, and
+the run cannot end before the kill.
+"""
 
 from __future__ import annotations
 
-import contextlib
-import signal
 import subprocess
-import time
 from pathlib import Path
 
-import psutil
 import pytest
 
-from evoplat.driver import Driver, submit
-from evoplat.execution import InlineExecutor
-from evoplat.jobs import load_job
 from evoplat.store import open_store
 
 from conftest import write_job
-from dbdump import assert_same_results
+from dbdump import assert_same_results, recorded, undisturbed
+from ray_workers import descendants, hold_a_busy_worker, kill
+from waiting import BACKSTOP, wait_until
 
 pytestmark = [pytest.mark.slow, pytest.mark.ray, pytest.mark.crash]
 
-JOB = """
+RUNS = 4
+GENERATIONS = 100
+JOB = f"""
 [experiment]
 name = "workers-die"
 seed = 3
 replicates = 2
-generations = 1200
+generations = {GENERATIONS}
 
 [family]
 name = "arrowbot"
@@ -41,53 +43,52 @@ population = 30
 "family.p_morphology" = [0.0, 0.2]
 
 [execution]
-task_seconds = 0.3
+# Segments of one or two generations of one run whatever the machine's speed: hundreds of
+# tasks, so that whenever the next victim is looked for, tasks remain to be caught.
+unit = "segment"
+task_seconds = 0.001
 """
-
-_TASK_TITLES = ("ray::_advance", "ray::_evaluate")
-
-
-def busy_ray_workers(driver: psutil.Process) -> list[psutil.Process]:
-    """Ray worker processes of this driver's local Ray that are executing a task now."""
-    found = []
-    for proc in driver.children(recursive=True):
-        with contextlib.suppress(psutil.Error):
-            title = " ".join(proc.cmdline())
-            if title.startswith(_TASK_TITLES):
-                found.append(proc)
-    return found
+KILLS = 3
 
 
 def test_killed_workers_change_nothing_and_are_recorded(tmp_path: Path, evoplat_bin: str) -> None:
     job = write_job(tmp_path, JOB)
-    reference = f"sqlite:///{tmp_path / 'reference.db'}"
-    store = open_store(reference)
-    exp, _ = submit(store, load_job(job))
-    Driver(store, InlineExecutor()).work(experiment_id=exp.id)
-    store.close()
+    reference = undisturbed(tmp_path, job)
 
     db = tmp_path / "disturbed.db"
-    proc = subprocess.Popen(
-        [evoplat_bin, "run", str(job), "--db", str(db), "--quiet", "--workers", "2"],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    driver = psutil.Process(proc.pid)
-    killed: list[int] = []
-    deadline = time.monotonic() + 120
-    while len(killed) < 3 and proc.poll() is None and time.monotonic() < deadline:
-        workers = busy_ray_workers(driver)
-        if workers:
-            victim = workers[0]
-            with contextlib.suppress(psutil.Error):
-                victim.send_signal(signal.SIGKILL)
-                killed.append(victim.pid)
-                time.sleep(1.5)
-        time.sleep(0.05)
-    out, err = proc.communicate(timeout=300)
-    assert proc.returncode == 0, err
-    assert len(killed) == 3, f"could not kill three busy workers: {killed}"
+    out, log = tmp_path / "run.out", tmp_path / "run.log"
+    with out.open("w") as stdout, log.open("w") as stderr:
+        proc = subprocess.Popen(
+            [evoplat_bin, "run", str(job), "--db", str(db), "--quiet", "--workers", "2"],
+            stdout=stdout,
+            stderr=stderr,
+        )
+    try:
+        # Mid-run: a quarter of the generations recorded, so the lost tasks resume runs from
+        # their checkpoints.
+        wait_until(
+            lambda: recorded(db) >= RUNS * (GENERATIONS + 1) // 4,
+            "a quarter of the generations recorded",
+            processes=[proc],
+            log=log,
+        )
+        killed: list[int] = []
+        for n in range(1, KILLS + 1):
+            # The first kills find both workers busy; a later one waits for Ray to start a
+            # worker in place of a killed one, and for it to take a task.
+            victim = hold_a_busy_worker(
+                lambda: descendants(proc.pid),
+                f"a Ray worker in the middle of a task (kill {n} of {KILLS})",
+                processes=[proc],
+                log=log,
+            )
+            kill(victim)
+            killed.append(victim.pid)
+        assert proc.wait(timeout=BACKSTOP) == 0, log.read_text()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
 
     assert_same_results(reference, f"sqlite:///{db}")
     store = open_store(f"sqlite:///{db}")
@@ -105,7 +106,7 @@ def test_killed_workers_change_nothing_and_are_recorded(tmp_path: Path, evoplat_
     assert all(sorted(a) == list(range(1, len(a) + 1)) for a in attempts.values()), failures
     assert all(str(f[5]).startswith("WorkerCrashedError: The worker died") for f in failures)
     assert all(f[4] == "a Ray worker that died" for f in failures)  # Ray does not say which
-    # At most one lost task per kill (a kill between two tasks loses none), each recorded for
-    # every run of its task.
-    assert len({f[6] for f in failures}) <= len(killed)
-    assert "worked 4 runs to the end" in out
+    # Exactly one lost task per kill (each victim was stopped in its task), recorded at once
+    # for every run of that task.
+    assert len({f[6] for f in failures}) == len(killed) == KILLS, failures
+    assert f"worked {RUNS} runs to the end" in out.read_text()
