@@ -2,15 +2,30 @@
 
 from __future__ import annotations
 
+from typing import Any
 
-def tiny_job(name: str = "tiny", population: int = 6) -> str:
-    """A valid Arrowbot job that runs in about a second: 2 replicates x 2 generations."""
-    return f"""
+P_MORPHOLOGY = {"family.p_morphology": [0.0, 0.2]}
+"""The sweep of most Arrowbot jobs here: two points, without and with morphology mutations."""
+
+
+def arrowbot_job(
+    name: str,
+    *,
+    seed: int,
+    replicates: int,
+    generations: int,
+    population: int,
+    sweep: dict[str, list[float]] | None = None,
+    task_seconds: float | None = None,
+) -> str:
+    """A job file for Arrowbot (3 segments) under stochastic-pareto: the ``[sweep]`` table
+    when ``sweep`` is given, and ``[execution] task_seconds`` when that is."""
+    text = f"""
 [experiment]
 name = "{name}"
-seed = 3
-replicates = 2
-generations = 2
+seed = {seed}
+replicates = {replicates}
+generations = {generations}
 
 [family]
 name = "arrowbot"
@@ -20,6 +35,54 @@ segments = 3
 name = "stochastic-pareto"
 population = {population}
 """
+    if sweep:
+        text += "\n[sweep]\n" + "".join(f'"{key}" = {values}\n' for key, values in sweep.items())
+    if task_seconds is not None:
+        text += f"\n[execution]\ntask_seconds = {task_seconds}\n"
+    return text
+
+
+def tiny_job(
+    name: str = "tiny", population: int = 6, replicates: int = 2, generations: int = 2
+) -> str:
+    """A valid Arrowbot job that runs in about a second (by default 2 replicates x 2
+    generations)."""
+    return arrowbot_job(
+        name, seed=3, replicates=replicates, generations=generations, population=population
+    )
 
 
 TINY_JOB = tiny_job()
+
+
+def long_job(
+    name: str,
+    seed: int,
+    generations: int,
+    replicates: int = 2,
+    *,
+    sweep: bool = True,
+    task_seconds: float | None = None,
+) -> str:
+    """An Arrowbot job that keeps its drivers busy for a long time (population 30, hundreds of
+    generations), for the tests that kill, stop, cut or skew something while it runs: by
+    default the two points of :data:`P_MORPHOLOGY`, ``replicates`` runs each."""
+    return arrowbot_job(
+        name,
+        seed=seed,
+        replicates=replicates,
+        generations=generations,
+        population=30,
+        sweep=P_MORPHOLOGY if sweep else None,
+        task_seconds=task_seconds,
+    )
+
+
+def run_params(name: str = "e") -> dict[str, Any]:
+    """One run's parameters in an Arrowbot experiment named ``name``, as the store keeps them,
+    for the store tests that make experiments without a job file."""
+    return {
+        "experiment": {"name": name, "generations": 3, "rng": "default"},
+        "family": {"name": "arrowbot", "segments": 2},
+        "algorithm": {"name": "stochastic-pareto", "population": 3},
+    }

@@ -8,24 +8,9 @@ import subprocess
 import urllib.error
 import urllib.request
 
-JOB = """
-[experiment]
-name = "dash"
-seed = 5
-replicates = 2
-generations = 6
+from sample_jobs import P_MORPHOLOGY, arrowbot_job
 
-[family]
-name = "arrowbot"
-segments = 3
-
-[algorithm]
-name = "stochastic-pareto"
-population = 10
-
-[sweep]
-"family.p_morphology" = [0.0, 0.2]
-"""
+JOB = arrowbot_job("dash", seed=5, replicates=2, generations=6, population=10, sweep=P_MORPHOLOGY)
 
 
 class Served:

@@ -7,7 +7,7 @@ sample of them through the ``evoplat`` console script - and checks that:
   problem), never 0;
 - stderr is exactly one line, ``error: ...``, that names what was wrong (the file, key, URL or
   address), and stdout is empty;
-- no Python traceback escapes (in process: the runner caught no exception but ``SystemExit``);
+- no Python traceback escapes (in process: any exception but ``SystemExit`` fails the test);
 - nothing was written: the working directory holds the same files (no database file, no export
   directory), and the database holds the same rows (a dump of every table before and after).
 
@@ -25,28 +25,21 @@ import hashlib
 import secrets
 import shutil
 import sqlite3
-import subprocess
-import sys
 import tempfile
 from collections.abc import Callable, Iterator
 from contextlib import closing
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import pytest
 import sqlalchemy as sa
 from alembic import command
-from typer.testing import CliRunner
 
-from evoplat.cli import app
 from evoplat.store._schema import alembic_config
 
 from conftest import ROOT, postgres_base_url, write_job
+from console_script import Outcome, assert_one_error_line, cli, run_all, tree
 from sample_jobs import TINY_JOB
-
-runner = CliRunner()
-
 
 FRESH_JOB = TINY_JOB.replace('name = "tiny"', 'name = "fresh"')
 """A valid job that no database here holds yet: a command given it would have work to do."""
@@ -55,56 +48,6 @@ GARBAGE = b"\xde\xad\xbe\xef"
 
 
 # -- running a command and checking what it did -----------------------------------------------
-
-
-@dataclass(frozen=True)
-class Outcome:
-    code: int
-    stdout: str
-    stderr: str
-    exception: BaseException | None
-
-
-def cli(*args: str) -> Outcome:
-    result = runner.invoke(app, list(args))
-    return Outcome(result.exit_code, result.stdout, result.stderr, result.exception)
-
-
-def console(commands: list[list[str]], cwd: Path) -> list[Outcome]:
-    """The installed console script, in subprocesses (run side by side: each one pays for
-    Python's start and evoplat's imports)."""
-    exe = shutil.which("evoplat", path=str(Path(sys.executable).parent))
-    assert exe, "the evoplat console script is not installed in this environment"
-    procs = [
-        subprocess.Popen(
-            [exe, *args], cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
-        )
-        for args in commands
-    ]
-    outcomes = []
-    for proc in procs:
-        stdout, stderr = proc.communicate(timeout=120)
-        outcomes.append(Outcome(proc.returncode, stdout, stderr, None))
-    return outcomes
-
-
-def assert_one_error_line(out: Outcome, code: int | None, *says: str) -> str:
-    """The command failed with ``code`` (any non-zero if None) and said so in one line."""
-    context = f"exit {out.code}\nstdout: {out.stdout!r}\nstderr: {out.stderr!r}"
-    if out.exception is not None and not isinstance(out.exception, SystemExit):
-        raise AssertionError(f"a {type(out.exception).__name__} escaped: {context}")
-    assert out.code != 0, context
-    if code is not None:
-        assert out.code == code, context
-    assert "Traceback" not in out.stderr + out.stdout, context
-    lines = out.stderr.splitlines()
-    assert len(lines) == 1, context
-    line = lines[0]
-    assert line.startswith("error: ") and len(line) > len("error: ") + 10, context
-    assert out.stdout == "", context
-    for fragment in says:
-        assert fragment in line, f"{fragment!r} not in the error line: {context}"
-    return line
 
 
 def db_state(url: str) -> Any:
@@ -130,16 +73,6 @@ def db_state(url: str) -> Any:
             }
     finally:
         engine.dispose()
-
-
-def tree(directory: Path) -> list[str]:
-    """The files and folders under ``directory`` (SQLite's -wal and -shm files left out: they
-    come and go with open connections)."""
-    return sorted(
-        str(p.relative_to(directory))
-        for p in directory.rglob("*")
-        if not p.name.endswith(("-wal", "-shm", "-journal"))
-    )
 
 
 @pytest.fixture
@@ -872,7 +805,7 @@ def test_the_console_script_prints_one_line_too(
         (["status", "--db", str(notdb)], 1, ("notdb.db", "file is not a database")),
         (["work", "--db", populated, "--ray-address", "127.0.0.1:1"], 1, ("127.0.0.1:1",)),
     ]
-    outcomes = console([args for args, _, _ in cases], cwd=tmp_path)
+    outcomes = run_all([args for args, _, _ in cases], cwd=tmp_path)
     for (_, code, says), outcome in zip(cases, outcomes, strict=True):
         assert_one_error_line(outcome, code, *says)
 
@@ -905,14 +838,14 @@ def test_a_number_too_large_for_a_float_is_one_line(tmp_path: Path) -> None:
     assert_one_error_line(out, 2, "family.time_span: expected a number")
     in_file = write_job(tmp_path, FRESH_JOB.replace("[family]", f"[family]\ntime_span = {HUGE}"))
     assert_one_error_line(cli("submit", str(in_file), "--db", db), 2, "family.time_span")
-    result = runner.invoke(
-        app,
-        ["evaluate", "arrowbot", "--set", f"time_span={HUGE}"],
+    out = cli(
+        "evaluate",
+        "arrowbot",
+        "--set",
+        f"time_span={HUGE}",
         input='{"morphology": [1, 2, 3], "controller": [' + ", ".join(["0"] * 18) + "]}\n",
     )
-    assert_one_error_line(
-        Outcome(result.exit_code, result.stdout, result.stderr, result.exception), 2, "time_span"
-    )
+    assert_one_error_line(out, 2, "time_span")
     assert not Path(db).exists()
 
 
@@ -934,10 +867,6 @@ def test_a_number_with_more_digits_than_python_reads_is_one_line(tmp_path: Path)
     out = cli("submit", str(job), "--set", f"experiment.generations={digits}", "--db", str(db))
     assert_one_error_line(out, 2, "experiment.generations: expected an integer")
     genome = '{"morphology": [1, 2, ' + digits + '], "controller": [' + ", ".join(["0"] * 18)
-    result = runner.invoke(app, ["evaluate", "arrowbot"], input=genome + "]}\n")
-    assert_one_error_line(
-        Outcome(result.exit_code, result.stdout, result.stderr, result.exception),
-        2,
-        "stdin line 1: a number with too many digits",
-    )
+    out = cli("evaluate", "arrowbot", input=genome + "]}\n")
+    assert_one_error_line(out, 2, "stdin line 1: a number with too many digits")
     assert not db.exists()

@@ -5,16 +5,14 @@
 from __future__ import annotations
 
 import os
-import shutil
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
-from test_bad_input import Outcome, assert_one_error_line, cli, tree
 
 from conftest import write_job
+from console_script import Outcome, assert_one_error_line, cli, evoplat_exe, tree
 from sample_jobs import tiny_job
 
 JOB = tiny_job("limits")
@@ -31,8 +29,7 @@ def huge_sweep(axes: list[str]) -> str:
 def run_measured(args: list[str], cwd: Path, out: Path) -> tuple[Outcome, int]:
     """Run the console script; its outcome and its peak resident memory in kB (its own, from
     wait4, not another child's)."""
-    exe = shutil.which("evoplat", path=str(Path(sys.executable).parent))
-    assert exe, "the evoplat console script is not installed in this environment"
+    exe = evoplat_exe()
     with open(out / "stdout", "w+") as stdout, open(out / "stderr", "w+") as stderr:
         proc = subprocess.Popen([exe, *args], cwd=cwd, stdout=stdout, stderr=stderr)
         deadline = time.monotonic() + 120  # a guard against a hang, not a measurement
@@ -48,7 +45,7 @@ def run_measured(args: list[str], cwd: Path, out: Path) -> tuple[Outcome, int]:
         proc.returncode = os.waitstatus_to_exitcode(status)
         stdout.seek(0)
         stderr.seek(0)
-        return Outcome(proc.returncode, stdout.read(), stderr.read(), None), usage.ru_maxrss
+        return Outcome(proc.returncode, stdout.read(), stderr.read()), usage.ru_maxrss
 
 
 def test_a_submit_of_a_hundred_million_grid_points_is_one_line_and_stays_small(

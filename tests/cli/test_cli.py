@@ -9,25 +9,17 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
-from typer.testing import CliRunner
 
-from evoplat.cli import app
 from evoplat.store import open_store
 from evoplat.store._schema import head_revision
 
 from conftest import ROOT, SMALL_JOB, write_job
-
-runner = CliRunner()
+from console_script import cli
 
 BASELINE_N3 = {
     "morphology": [1, 2, 3],
     "controller": [1, 0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0, 0, 0],
 }
-
-
-def cli(*args: str, input: str | None = None) -> tuple[int, str, str]:
-    result = runner.invoke(app, list(args), input=input)
-    return result.exit_code, result.stdout, result.stderr
 
 
 @pytest.fixture
@@ -59,8 +51,8 @@ def test_help_everywhere() -> None:
         assert command in out
         code, text, _ = cli(command, "--help")
         assert code == 0 and "Usage" in text
-    assert cli("db", "upgrade", "--help")[0] == 0
-    assert cli("db", "check", "--help")[0] == 0
+    assert cli("db", "upgrade", "--help").code == 0
+    assert cli("db", "check", "--help").code == 0
     code, out, _ = cli("--version")
     assert code == 0 and out.startswith("evoplat ")
 
@@ -261,7 +253,7 @@ def test_an_unreachable_ray_address_is_one_line_and_writes_nothing(
     assert code == 1 and "no Ray cluster answers at 127.0.0.1:1" in err
     assert len(err.strip().splitlines()) == 1
     assert not Path(db).exists()
-    assert cli("db", "upgrade", "--db", db)[0] == 0
+    assert cli("db", "upgrade", "--db", db).code == 0
     code, _, err = cli("run", str(small_job), "--db", db, "--ray-address", "127.0.0.1:1")
     assert code == 1
     store = open_store(db)

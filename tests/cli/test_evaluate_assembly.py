@@ -5,13 +5,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from typer.testing import CliRunner
-
-from evoplat.cli import app
-
 from conftest import write_job
-
-runner = CliRunner()
+from console_script import cli
 
 EMPTY = {
     "tau": [1.0] * 12,
@@ -34,11 +29,6 @@ METRICS = [
     "ep_min",
     "connections",
 ]
-
-
-def cli(*args: str, input: str | None = None) -> tuple[int, str, str]:
-    result = runner.invoke(app, list(args), input=input)
-    return result.exit_code, result.stdout, result.stderr
 
 
 def test_evaluate_assembly_reads_json_lines() -> None:

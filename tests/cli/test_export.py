@@ -43,7 +43,7 @@ import pytest
 from evoplat.cli import _swap
 
 from conftest import write_job
-from console_script import Outcome, assert_one_error_line
+from console_script import Outcome, assert_one_error_line, evoplat_exe
 from sample_jobs import tiny_job
 
 pytestmark = pytest.mark.slow
@@ -55,18 +55,12 @@ WRITTEN_ORDER = [f"{table}.parquet" for table in TABLES]
 Contents = dict[str, tuple[str, int, int]]
 
 
-def evoplat() -> str:
-    path = shutil.which("evoplat", path=str(Path(sys.executable).parent))
-    assert path, "the evoplat console script is not installed in this environment"
-    return path
-
-
 def record(db: str, folder: Path) -> str:
     """``db`` with two finished experiments, ``tiny`` and ``other`` (another seed)."""
     job = write_job(folder, TINY_JOB)
     for extra in ([], ["--name", "other", "--set", "experiment.seed=4"]):
         done = subprocess.run(
-            [evoplat(), "run", str(job), "--db", db, "--inline", "-q", *extra],
+            [evoplat_exe(), "run", str(job), "--db", db, "--inline", "-q", *extra],
             capture_output=True, text=True, timeout=300,
         )  # fmt: skip
         assert done.returncode == 0, done.stderr
@@ -105,7 +99,7 @@ def export(
     env: dict[str, str] | None = None,
 ) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [*(user or []), evoplat(), "export", name, "--out", str(out), "--db", db, *extra],
+        [*(user or []), evoplat_exe(), "export", name, "--out", str(out), "--db", db, *extra],
         capture_output=True, text=True, timeout=300, env=env,
     )  # fmt: skip
 
@@ -139,7 +133,7 @@ def stopped_export(db: str, out: Path, point: str, name: str = "tiny") -> subpro
     """An ``evoplat export`` that has stopped itself (SIGSTOP) at crash point ``point``."""
     env = {**os.environ, "EVOPLAT_CRASH_AT": f"{point}:stop"}
     proc = subprocess.Popen(
-        [evoplat(), "export", name, "--out", str(out), "--db", db],
+        [evoplat_exe(), "export", name, "--out", str(out), "--db", db],
         env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
     deadline = time.monotonic() + 120
@@ -321,7 +315,7 @@ def test_an_export_onto_a_full_disk_is_one_line_and_keeps_the_earlier_export(
     new = contents(made["tiny"])
     report = tmp_path / "report"
     report.mkdir()
-    env = {**os.environ, "DISK": str(tmpfs), "DB": sqlite_db, "EVOPLAT": evoplat()}
+    env = {**os.environ, "DISK": str(tmpfs), "DB": sqlite_db, "EVOPLAT": evoplat_exe()}
     env["REPORT"] = str(report)
     if case == "room for part of it":  # the earlier export and half of the new one fit
         earlier_dir = made["other"]
@@ -551,7 +545,7 @@ def on_a_terminal(argv: list[str]) -> tuple[int, str, str]:
 
 
 def test_on_a_terminal_progress_is_a_bar_per_table(sqlite_db: str, tmp_path: Path) -> None:
-    base = [evoplat(), "export", "tiny", "--db", sqlite_db]
+    base = [evoplat_exe(), "export", "tiny", "--db", sqlite_db]
     code, stdout, shown = on_a_terminal([*base, "--out", str(tmp_path / "bars")])
     assert code == 0, shown
     counts = summary(stdout)
@@ -661,7 +655,7 @@ def test_times_not_yet_set_are_empty(tmp_path: Path) -> None:
     db = f"sqlite:///{tmp_path / 'queued.db'}"
     job = write_job(tmp_path, TINY_JOB)
     queued = subprocess.run(
-        [evoplat(), "submit", str(job), "--db", db], capture_output=True, text=True, timeout=300
+        [evoplat_exe(), "submit", str(job), "--db", db], capture_output=True, text=True, timeout=300
     )
     assert queued.returncode == 0, queued.stderr
     for fmt in ("parquet", "csv"):

@@ -7,51 +7,22 @@ import json
 import os
 import re
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
-from typer.testing import CliRunner
 
 from evoplat.cli import app
 from evoplat.store import open_store, resolve_url
 
-from console_script import assert_one_error_line, run_all
+from console_script import HEAVY, assert_one_error_line, cli, evoplat_exe, modules_after, run_all
 from sample_jobs import tiny_job
-
-runner = CliRunner()
-
-
-def cli(*args: str) -> tuple[int, str, str]:
-    result = runner.invoke(app, list(args))
-    return result.exit_code, result.stdout, result.stderr
-
-
-HEAVY = ("pandas", "pyarrow", "scipy", "plotly", "ray", "alembic", "starlette", "uvicorn")
-
-
-def _modules_after(args: list[str], cwd: Path) -> set[str]:
-    """The top-level modules a real ``evoplat ARGS`` process has imported when it exits."""
-    code = (
-        "import atexit, json, sys\n"
-        "atexit.register(lambda: print(json.dumps(sorted({m.split('.')[0] for m in "
-        "sys.modules})), file=sys.stderr))\n"
-        f"sys.argv = ['evoplat', *{args!r}]\n"
-        "from evoplat.cli import main\n"
-        "main()\n"
-    )
-    proc = subprocess.run(
-        [sys.executable, "-c", code], cwd=cwd, capture_output=True, text=True, timeout=120
-    )
-    assert proc.returncode == 0, proc.stderr
-    return set(json.loads(proc.stderr.strip().splitlines()[-1]))
 
 
 def test_help_imports_no_library_it_does_not_need(tmp_path: Path) -> None:
     """``evoplat --help`` starts in a fraction of a second: none of the store, the driver,
     the analysis or the families is imported (benchmarks/cli_startup.py times it)."""
     for args in (["--help"], ["run", "--help"], ["export", "-h"]):
-        imported = _modules_after(args, tmp_path)
+        imported = modules_after(args, tmp_path)
         assert not imported & {*HEAVY, "numpy", "sqlalchemy"}, args
 
 
@@ -60,8 +31,8 @@ def test_status_imports_no_library_it_does_not_need(tmp_path: Path) -> None:
     db = tmp_path / "e.db"
     job = tmp_path / "tiny.toml"
     job.write_text(tiny_job())
-    assert cli("run", str(job), "--db", str(db), "--inline", "-q")[0] == 0
-    imported = _modules_after(["status", "--db", str(db)], tmp_path)
+    assert cli("run", str(job), "--db", str(db), "--inline", "-q").code == 0
+    imported = modules_after(["status", "--db", str(db)], tmp_path)
     assert not imported & {*HEAVY, "sqlalchemy"}
 
 
@@ -76,7 +47,7 @@ def test_resume_continues_queued_runs(tmp_path: Path, job: Path) -> None:
     """``submit`` then a ``work`` killed before it claimed anything leaves the runs queued:
     ``resume`` works them to the end."""
     db = str(tmp_path / "r.db")
-    assert cli("submit", str(job), "--db", db)[0] == 0
+    assert cli("submit", str(job), "--db", db).code == 0
     code, out, err = cli("resume", "--db", db, "--inline", "-q")
     assert code == 0, err
     assert "worked 2 runs to the end" in out
@@ -86,7 +57,7 @@ def test_resume_continues_queued_runs(tmp_path: Path, job: Path) -> None:
 
 def test_work_leaves_interrupted_runs_to_resume_and_says_so(tmp_path: Path, job: Path) -> None:
     db = str(tmp_path / "w.db")
-    assert cli("submit", str(job), "--db", db)[0] == 0
+    assert cli("submit", str(job), "--db", db).code == 0
     store = open_store(db)
     (claimed,) = store.claim_runs("someone", limit=1, lease_seconds=60)
     store.release_runs("someone", [claimed.id], "interrupted")
@@ -201,9 +172,9 @@ def test_ray_and_pybullet_stay_out_of_the_terminal(tmp_path: Path) -> None:
     assert ran.code == 0, ran.stderr
     assert "token" not in ran.stderr.lower() and ran.stderr.strip() == "", ran.stderr
     assert (home / ".ray" / "auth_token").stat().st_mode & 0o077 == 0
-    exe = Path(sys.executable).parent / "evoplat"
+    exe = evoplat_exe()
     proc = subprocess.run(
-        [str(exe), "evaluate", "assembly", "--set", "steps=5"],
+        [exe, "evaluate", "assembly", "--set", "steps=5"],
         input=json.dumps(genome) + "\n",
         capture_output=True,
         text=True,
@@ -225,7 +196,7 @@ def test_an_age_pareto_objective_is_the_one_status_reports(tmp_path: Path) -> No
         '[algorithm]\nname = "age-pareto"\npopulation = 6\nobjective = "connections"\n'
     )
     db = str(tmp_path / "ap.db")
-    assert cli("run", str(job), "--db", db, "--inline", "-q")[0] == 0
+    assert cli("run", str(job), "--db", db, "--inline", "-q").code == 0
     code, out, _ = cli("status", "--db", db, "--json")
     (run,) = json.loads(out)
     assert code == 0 and run["objective"] == "connections"

@@ -8,7 +8,6 @@ import pty
 import select
 import sqlite3
 import subprocess
-import sys
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -16,18 +15,14 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from typer.testing import CliRunner
 
-from evoplat.cli import app
 from evoplat.driver import Owner
 from evoplat.families import load_family
 from evoplat.store import open_store
 
 from conftest import write_job
-from console_script import Outcome, assert_one_error_line
+from console_script import assert_one_error_line, cli, evoplat_exe
 from dbdump import assert_same_results, dump, undisturbed
-
-runner = CliRunner()
 
 JOB = """
 [experiment]
@@ -63,11 +58,6 @@ task_seconds = 0.001
 """
 """Each generation of a run takes about 12 ms, so that each task advances one run by one
 generation: a failure leaves every run with the generations recorded before it."""
-
-
-def cli(*args: str) -> Outcome:
-    result = runner.invoke(app, list(args))
-    return Outcome(result.exit_code, result.stdout, result.stderr)
 
 
 def ok(*args: str) -> str:
@@ -178,12 +168,10 @@ def test_delete_off_a_terminal_without_yes_is_refused(two: str) -> None:
 def _on_a_terminal(args: list[str], answer: str) -> tuple[int, str]:
     """The console script with a terminal for its input and output: waits for its question,
     answers it, and returns its exit status and everything it wrote."""
-    exe = Path(sys.executable).parent / "evoplat"
+    exe = evoplat_exe()
     leader, follower = pty.openpty()
     env = {k: v for k, v in os.environ.items() if k != "EVOPLAT_DB"} | {"COLUMNS": "300"}
-    proc = subprocess.Popen(
-        [str(exe), *args], stdin=follower, stdout=follower, stderr=follower, env=env
-    )
+    proc = subprocess.Popen([exe, *args], stdin=follower, stdout=follower, stderr=follower, env=env)
     os.close(follower)
     seen = b""
     answered = False

@@ -10,7 +10,6 @@ import os
 import re
 import signal
 import subprocess
-import time
 from collections import deque
 from pathlib import Path
 
@@ -23,27 +22,13 @@ from evoplat.records import GenerationRecord, RunRecord
 
 from conftest import write_job
 from dbdump import recorded
-from sample_jobs import tiny_job
+from sample_jobs import long_job, tiny_job
+from waiting import wait_until
 
 
 def job(points: list[int] | None = None, replicates: int = 2, generations: int = 19) -> str:
     sweep = f'[sweep]\n"family.segments" = {points}\n' if points else ""
-    return f"""
-[experiment]
-name = "exp"
-seed = 3
-replicates = {replicates}
-generations = {generations}
-
-[family]
-name = "arrowbot"
-segments = 3
-
-[algorithm]
-name = "stochastic-pareto"
-population = 6
-
-{sweep}"""
+    return tiny_job("exp", replicates=replicates, generations=generations) + "\n" + sweep
 
 
 def runs_of(text: str) -> list[RunRecord]:
@@ -129,10 +114,7 @@ def test_lines_keep_coming_while_no_generation_is_recorded() -> None:
     with progress:
         progress.claimed([run])
         clock.now = 2.0
-        deadline = time.monotonic() + 30
-        while not text.getvalue():
-            assert time.monotonic() < deadline, "no progress line came"
-            time.sleep(0.05)
+        wait_until(text.getvalue, "a progress line")
         assert text.getvalue().startswith("exp: 0/1 runs finished, 0/20 generations (0%)")
 
 
@@ -410,24 +392,7 @@ def test_the_real_command_writes_whole_lines_to_a_log_file(
     assert "━" not in text  # no bar
 
 
-LONG = """
-[experiment]
-name = "tiny"
-seed = 8
-replicates = 2
-generations = 5000
-
-[family]
-name = "arrowbot"
-segments = 3
-
-[algorithm]
-name = "stochastic-pareto"
-population = 30
-
-[execution]
-task_seconds = 0.2
-"""
+LONG = long_job("tiny", 8, 5000, sweep=False, task_seconds=0.2)
 
 
 @pytest.mark.slow
@@ -446,10 +411,9 @@ def test_after_ctrl_c_the_last_line_counts_no_interrupted_run_as_finished(
             stderr=stderr,
         )
         try:
-            deadline = time.monotonic() + 120
-            while recorded(db) < 50:
-                assert proc.poll() is None and time.monotonic() < deadline, log.read_text()
-                time.sleep(0.1)
+            wait_until(
+                lambda: recorded(db) >= 50, "50 generations recorded", processes=[proc], log=log
+            )
             proc.send_signal(signal.SIGINT)
             code = proc.wait(timeout=120)
         finally:

@@ -9,16 +9,13 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from typer.testing import CliRunner
 
 from evoplat.analysis import genomes_frame, lineages_frame
-from evoplat.cli import app
 from evoplat.families import load_family
 from evoplat.store import open_store
 
 from conftest import write_job
-
-runner = CliRunner()
+from console_script import assert_one_error_line, cli
 
 ASSEMBLY_JOB = """
 [experiment]
@@ -69,35 +66,27 @@ population = 4
 """
 
 
-def cli(*args: str) -> tuple[int, str, str]:
-    result = runner.invoke(app, list(args))
-    return result.exit_code, result.stdout, result.stderr
+def _recorded(folder: Path, job_text: str) -> str:
+    """A database in ``folder`` holding ``job_text`` run inline with 20-step simulations."""
+    db = str(folder / "runs.db")
+    job = write_job(folder, job_text)
+    code, _, err = cli(
+        "run", str(job), "--db", db, "--inline", "--quiet", "--set", "family.steps=20"
+    )
+    assert code == 0, err
+    return db
 
 
 @pytest.fixture(scope="module")
 def assembly_db(tmp_path_factory: pytest.TempPathFactory) -> str:
     """A database with one tiny assembly run (20 steps, population 4, generations 0..2)."""
-    folder = tmp_path_factory.mktemp("replay")
-    db = str(folder / "runs.db")
-    job = write_job(folder, ASSEMBLY_JOB)
-    code, _, err = cli(
-        "run", str(job), "--db", db, "--inline", "--quiet", "--set", "family.steps=20"
-    )
-    assert code == 0, err
-    return db
+    return _recorded(tmp_path_factory.mktemp("replay"), ASSEMBLY_JOB)
 
 
 @pytest.fixture(scope="module")
 def scaffolding_db(tmp_path_factory: pytest.TempPathFactory) -> str:
     """A database with one tiny scaffolding-lineages run (a new lineage every generation)."""
-    folder = tmp_path_factory.mktemp("replay-lineages")
-    db = str(folder / "runs.db")
-    job = write_job(folder, SCAFFOLDING_JOB)
-    code, _, err = cli(
-        "run", str(job), "--db", db, "--inline", "--quiet", "--set", "family.steps=20"
-    )
-    assert code == 0, err
-    return db
+    return _recorded(tmp_path_factory.mktemp("replay-lineages"), SCAFFOLDING_JOB)
 
 
 def _metric_rows(text: str) -> dict[str, tuple[str, str, str]]:
@@ -186,26 +175,25 @@ def test_replay_without_out_writes_beside(
     assert (tmp_path / "replay-run1-genome0.html").is_file()
 
 
-def _one_line_error(code: int, out: str, err: str, *needles: str) -> None:
-    assert code != 0 and not out
-    assert err.startswith("error: ") and err.count("\n") == 1, err
-    for needle in needles:
-        assert needle in err, err
-
-
 def test_bad_input_is_one_line_and_writes_nothing(assembly_db: str, tmp_path: Path) -> None:
     page = tmp_path / "x.html"
     args = ("--out", str(page), "--db", assembly_db)
-    _one_line_error(*cli("replay", "999", *args), "run 1 has no genome 999")
-    _one_line_error(*cli("replay", "0", "--run", "7", *args), "no run 7")
-    _one_line_error(*cli("replay", "three", *args), "GENOME_ID", "expected a whole number")
-    missing = tmp_path / "nowhere" / "x.html"
-    _one_line_error(
-        *cli("replay", "0", "--out", str(missing), "--db", assembly_db), "does not exist"
+    assert_one_error_line(cli("replay", "999", *args), None, "run 1 has no genome 999")
+    assert_one_error_line(cli("replay", "0", "--run", "7", *args), None, "no run 7")
+    assert_one_error_line(
+        cli("replay", "three", *args), None, "GENOME_ID", "expected a whole number"
     )
-    _one_line_error(*cli("replay", "0", "--out", str(tmp_path), "--db", assembly_db), "directory")
-    _one_line_error(
-        *cli("replay", "0", "--out", str(page), "--db", str(tmp_path / "none.db")), "no database"
+    missing = tmp_path / "nowhere" / "x.html"
+    assert_one_error_line(
+        cli("replay", "0", "--out", str(missing), "--db", assembly_db), None, "does not exist"
+    )
+    assert_one_error_line(
+        cli("replay", "0", "--out", str(tmp_path), "--db", assembly_db), None, "directory"
+    )
+    assert_one_error_line(
+        cli("replay", "0", "--out", str(page), "--db", str(tmp_path / "none.db")),
+        None,
+        "no database",
     )
     assert list(tmp_path.iterdir()) == []
 
@@ -219,9 +207,12 @@ def test_other_families_and_several_runs(tmp_path: Path) -> None:
         assert code == 0, err
     page = tmp_path / "out" / "x.html"
     page.parent.mkdir()
-    _one_line_error(*cli("replay", "0", "--out", str(page), "--db", db), "--run RUN_ID", "2 runs")
-    _one_line_error(
-        *cli("replay", "0", "--run", "1", "--out", str(page), "--db", db),
+    assert_one_error_line(
+        cli("replay", "0", "--out", str(page), "--db", db), None, "--run RUN_ID", "2 runs"
+    )
+    assert_one_error_line(
+        cli("replay", "0", "--run", "1", "--out", str(page), "--db", db),
+        None,
         "family arrowbot has no replay",
     )
     assert list(page.parent.iterdir()) == []
@@ -318,24 +309,32 @@ def test_best_bad_input_is_one_line_and_writes_nothing(
 ) -> None:
     db, held = several_db
     args = ("--out", str(tmp_path / "x.html"), "--db", db)
-    _one_line_error(*cli("replay", "--best", *args), "holds 3 experiments", "--experiment")
-    _one_line_error(
-        *cli("replay", "--best", "--experiment", "queued", *args),
+    assert_one_error_line(
+        cli("replay", "--best", *args), None, "holds 3 experiments", "--experiment"
+    )
+    assert_one_error_line(
+        cli("replay", "--best", "--experiment", "queued", *args),
+        None,
         "no run of experiment queued has recorded a generation yet",
     )
-    _one_line_error(
-        *cli("replay", "--best", "--run", str(held), *args),
+    assert_one_error_line(
+        cli("replay", "--best", "--run", str(held), *args),
+        None,
         f"run {held} has recorded no generation yet",
     )
-    _one_line_error(*cli("replay", "0", "--best", "--run", "1", *args), "not both")
-    _one_line_error(*cli("replay", "--run", "1", *args), "GENOME_ID", "--best")
-    _one_line_error(
-        *cli("replay", "--best", "--run", "1", "--experiment", "waiting", *args),
+    assert_one_error_line(cli("replay", "0", "--best", "--run", "1", *args), None, "not both")
+    assert_one_error_line(cli("replay", "--run", "1", *args), None, "GENOME_ID", "--best")
+    assert_one_error_line(
+        cli("replay", "--best", "--run", "1", "--experiment", "waiting", *args),
+        None,
         "run 1 is a run of experiment tiny-assembly, not of waiting",
     )
-    _one_line_error(*cli("replay", "--best", "--experiment", "nope", *args), "no experiment")
-    _one_line_error(
-        *cli("replay", "0", "--experiment", "waiting", *args),
+    assert_one_error_line(
+        cli("replay", "--best", "--experiment", "nope", *args), None, "no experiment"
+    )
+    assert_one_error_line(
+        cli("replay", "0", "--experiment", "waiting", *args),
+        None,
         "experiment waiting holds 3 runs",
         "--run RUN_ID",
     )

@@ -8,48 +8,35 @@ import statistics
 from pathlib import Path
 
 import pytest
-from typer.testing import CliRunner
 
 import evoplat.analysis as ea
-from evoplat.cli import app
 
 from conftest import write_job
+from console_script import cli
 from dbdump import query
+from sample_jobs import P_MORPHOLOGY, arrowbot_job
 
-JOB = """
-[experiment]
-name = "two-keys"
-seed = 11
-replicates = 3
-generations = 8
-
-[family]
-name = "arrowbot"
-segments = 3
-
-[algorithm]
-name = "stochastic-pareto"
-population = 10
-
-[sweep]
-"family.p_morphology" = [0.0, 0.2]
-"algorithm.p_cc" = [0.5, 1.0]
-"""
+JOB = arrowbot_job(
+    "two-keys",
+    seed=11,
+    replicates=3,
+    generations=8,
+    population=10,
+    sweep=P_MORPHOLOGY | {"algorithm.p_cc": [0.5, 1.0]},
+)
 
 
 @pytest.fixture
 def database(db_url: str, tmp_path: Path) -> str:
     job = write_job(tmp_path, JOB)
-    result = CliRunner().invoke(app, ["run", str(job), "--inline", "-q", "--db", db_url])
-    assert result.exit_code == 0, result.output
+    code, out, err = cli("run", str(job), "--inline", "-q", "--db", db_url)
+    assert code == 0, out + err
     return db_url
 
 
 def report(database: str, out: Path, *args: str) -> tuple[int, str]:
-    result = CliRunner().invoke(
-        app, ["report", "two-keys", "--out", str(out), "--db", database, *args]
-    )
-    return result.exit_code, result.output
+    code, stdout, stderr = cli("report", "two-keys", "--out", str(out), "--db", database, *args)
+    return code, stdout + stderr
 
 
 def test_report_is_one_offline_page_with_every_section(database: str, tmp_path: Path) -> None:
@@ -158,17 +145,15 @@ def test_bad_options_are_one_line(
 
 
 def test_missing_experiment_and_folder(database: str, tmp_path: Path) -> None:
-    result = CliRunner().invoke(
-        app, ["report", "nope", "--db", database, "--out", str(tmp_path / "r.html")]
-    )
-    assert result.exit_code != 0 and "nope" in result.output and "Traceback" not in result.output
+    code, out, err = cli("report", "nope", "--db", database, "--out", str(tmp_path / "r.html"))
+    assert code != 0 and "nope" in out + err and "Traceback" not in out + err
     code, text = report(database, tmp_path / "missing" / "r.html")
     assert code == 2 and "does not exist" in text
 
 
 def test_a_report_before_any_generation(sqlite_url: str, tmp_path: Path) -> None:
     job = write_job(tmp_path, JOB)
-    assert CliRunner().invoke(app, ["submit", str(job), "--db", sqlite_url]).exit_code == 0
+    assert cli("submit", str(job), "--db", sqlite_url).code == 0
     code, text = report(sqlite_url, tmp_path / "r.html")
     assert code == 0, text
     page = (tmp_path / "r.html").read_text(encoding="utf-8")

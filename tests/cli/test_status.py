@@ -12,34 +12,15 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from test_first_use import HEAVY, _modules_after
-from typer.testing import CliRunner
 
-from evoplat.cli import app
 from evoplat.errors import EvoplatError
 from evoplat.store import open_store
 
 from conftest import SMALL_JOB, postgres_base_url, write_job
-from console_script import assert_one_error_line, run_all
+from console_script import HEAVY, assert_one_error_line, cli, modules_after, run_all
 from sample_jobs import tiny_job
 
-runner = CliRunner()
-
-UNSWEPT_JOB = """
-[experiment]
-name = "unswept"
-seed = 3
-replicates = 3
-generations = 2
-
-[family]
-name = "arrowbot"
-segments = 3
-
-[algorithm]
-name = "stochastic-pareto"
-population = 6
-"""
+UNSWEPT_JOB = tiny_job("unswept", replicates=3)
 
 GRN_JOB = """
 [experiment]
@@ -73,11 +54,6 @@ RUN_KEYS = {
 }
 
 ELSEWHERE = "elsewhere:1:1.00:a"  # a driver on another host: its run stays "running"
-
-
-def cli(*args: str) -> tuple[int, str, str]:
-    result = runner.invoke(app, list(args))
-    return result.exit_code, result.stdout, result.stderr
 
 
 @pytest.fixture(scope="module")
@@ -251,13 +227,13 @@ def finished(tmp_path_factory: pytest.TempPathFactory) -> str:
 def test_status_reads_without_sqlalchemy(finished: str, args: list[str]) -> None:
     """`evoplat status` reads with the database's driver alone: SQLAlchemy, Alembic and psycopg
     are not imported for a SQLite file (benchmarks/cli_startup.py times it)."""
-    imported = _modules_after(["status", "--db", finished, *args], Path(finished).parent)
+    imported = modules_after(["status", "--db", finished, *args], Path(finished).parent)
     assert not imported & {"sqlalchemy", "alembic", "psycopg", *HEAVY}
 
 
 def test_status_of_held_runs_reads_without_sqlalchemy(db: str) -> None:
     """Judging whether a lease holder is gone does not bring the SQL store in either."""
-    imported = _modules_after(["status", "--db", db, "--experiment", "later"], Path(db).parent)
+    imported = modules_after(["status", "--db", db, "--experiment", "later"], Path(db).parent)
     assert not imported & {"sqlalchemy", "alembic", "psycopg", *HEAVY}
 
 
@@ -266,7 +242,7 @@ def test_status_on_postgres_reads_without_sqlalchemy(postgres_url: str, tmp_path
         "run", str(write_job(tmp_path, tiny_job())), "--db", postgres_url, "--inline", "-q"
     )
     assert code == 0, err
-    imported = _modules_after(["status", "--db", postgres_url], tmp_path)
+    imported = modules_after(["status", "--db", postgres_url], tmp_path)
     assert "psycopg" in imported
     assert not imported & {"sqlalchemy", "alembic", *HEAVY}
     (outcome,) = run_all([["status", "--db", postgres_url, "--json"]], tmp_path)

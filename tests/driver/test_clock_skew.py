@@ -15,25 +15,10 @@ from evoplat.jobs import load_job
 from evoplat.store import open_store
 
 from conftest import write_job
+from sample_jobs import long_job
+from waiting import wait_until
 
-JOB = """
-[experiment]
-name = "skew"
-seed = 11
-replicates = 1
-generations = 600
-
-[family]
-name = "arrowbot"
-segments = 3
-
-[algorithm]
-name = "stochastic-pareto"
-population = 30
-
-[sweep]
-"family.p_morphology" = [0.0, 0.2]
-"""
+JOB = long_job("skew", 11, 600, 1)
 AHEAD = 120.0
 
 SITECUSTOMIZE = f"""
@@ -42,13 +27,6 @@ import time
 _real_time = time.time
 time.time = lambda: _real_time() + {AHEAD}  # this process's clock runs {AHEAD:.0f} s ahead
 """
-
-
-def wait_until(condition: object, timeout: float = 300.0) -> None:
-    deadline = time.monotonic() + timeout
-    while not condition():  # type: ignore[operator]
-        assert time.monotonic() < deadline, "timed out waiting"
-        time.sleep(0.1)
 
 
 def test_a_clock_ahead_takes_no_live_lease_in_the_store(
@@ -87,10 +65,9 @@ def test_a_driver_whose_clock_runs_ahead_leaves_a_healthy_drivers_runs_alone(
     )
     try:
         wait_until(
-            lambda: (
-                all(r.status == "running" and r.generation for r in store.runs())
-                or healthy.poll() is not None
-            )
+            lambda: all(r.status == "running" and r.generation for r in store.runs()),
+            "the healthy driver to be running every run past generation 0",
+            processes=[healthy],
         )
         assert healthy.poll() is None, "the healthy driver finished too soon to test anything"
         owner = {r.lease_owner for r in store.runs()}

@@ -4,7 +4,6 @@ one transaction each, refused while a live driver holds a run of the experiment.
 from __future__ import annotations
 
 import threading
-import time
 from collections.abc import Callable, Iterator
 from typing import Any
 
@@ -24,14 +23,8 @@ from evoplat.records import (
 from evoplat.store import SqlStore, open_store
 
 from dbdump import query
-
-
-def params(name: str) -> dict[str, Any]:
-    return {
-        "experiment": {"name": name, "generations": 3, "rng": "default"},
-        "family": {"name": "arrowbot", "segments": 2},
-        "algorithm": {"name": "stochastic-pareto", "population": 3},
-    }
+from sample_jobs import run_params
+from waiting import wait_until
 
 
 def new_experiment(name: str, runs: int = 3) -> NewExperiment:
@@ -42,7 +35,7 @@ def new_experiment(name: str, runs: int = 3) -> NewExperiment:
         job_file="job.toml",
         code_version="test",
         seed=1,
-        runs=tuple(NewRun(i, 0, 100 + i, params(name), {"family.x": i}) for i in range(runs)),
+        runs=tuple(NewRun(i, 0, 100 + i, run_params(name), {"family.x": i}) for i in range(runs)),
     )
 
 
@@ -144,13 +137,6 @@ def everything(url: str) -> dict[str, list[tuple[Any, ...]]]:
 def live_owner() -> str:
     """A lease owner naming this process, which is alive: its leases are a live driver's."""
     return str(Owner.this_process())
-
-
-def wait_until(done: Callable[[], bool], what: str, seconds: float = 10.0) -> None:
-    deadline = time.monotonic() + seconds
-    while not done():
-        assert time.monotonic() < deadline, f"timed out waiting for {what}"
-        time.sleep(0.01)
 
 
 # -- delete ----------------------------------------------------------------------------------
@@ -302,10 +288,10 @@ def test_postgres_a_run_row_locked_by_a_writing_driver_refuses_at_once(
         exp = store.experiment("locked")
         with engine.connect() as conn, conn.begin():
             conn.execute(sa.text(f"SELECT 1 FROM runs WHERE id = {ids[1]} FOR UPDATE"))
-            started = time.monotonic()
+            # Refused while the lock is still held (this block holds it): the command did not
+            # wait for the lock to go; a command that waited would hang here.
             with pytest.raises(InputError, match="being written by a driver that holds them"):
                 store.delete_experiment(exp.id)
-            assert time.monotonic() - started < 30
         assert store.experiment(exp.id).name == "locked"
     finally:
         engine.dispose()
@@ -331,7 +317,7 @@ def test_rename(store: SqlStore) -> None:
     assert all(r.experiment == "new" for r in store.runs(exp.id))
     # Everything else stays as it was.
     assert renamed.spec["document"]["family"] == {"name": "arrowbot"}
-    assert [r.params["family"] for r in store.runs(exp.id)] == [params("x")["family"]] * 3
+    assert [r.params["family"] for r in store.runs(exp.id)] == [run_params("x")["family"]] * 3
     assert store.rename_experiment(exp.id, "new") == renamed  # its own name: nothing to do
 
     with pytest.raises(ExperimentExistsError, match='an experiment named "taken" already'):

@@ -5,7 +5,6 @@ messages, on SQLite and on Postgres."""
 from __future__ import annotations
 
 import socket
-import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
@@ -38,12 +37,10 @@ from evoplat.store._database import _SERVER_CLOCK
 from evoplat.store._url import plain_url
 
 from conftest import postgres_base_url
+from sample_jobs import run_params
+from waiting import wait_until
 
-PARAMS = {
-    "experiment": {"name": "e", "generations": 3, "rng": "default"},
-    "family": {"name": "arrowbot", "segments": 2},
-    "algorithm": {"name": "stochastic-pareto", "population": 3},
-}
+PARAMS = run_params()
 
 
 def new_experiment(name: str, runs: int) -> NewExperiment:
@@ -113,17 +110,13 @@ def filled(db_url: str) -> Iterator[str]:
         store.create_experiment(new_experiment("empty", runs=0))
         store.create_experiment(new_experiment("12", runs=1))
         store.create_experiment(new_experiment("²", runs=1))
-        wait_until(lambda: store.clock() > (store.run(late.id).lease_expires_at or 0))
+        wait_until(
+            lambda: store.clock() > (store.run(late.id).lease_expires_at or 0),
+            "the 1 s lease of beta's run to expire",
+        )
     finally:
         store.close()
     yield db_url
-
-
-def wait_until(condition: Callable[[], bool], timeout: float = 30.0) -> None:
-    deadline = time.monotonic() + timeout
-    while not condition():
-        assert time.monotonic() < deadline, "timed out"
-        time.sleep(0.05)
 
 
 def refusal(read: Callable[[], object]) -> tuple[type[BaseException], str]:
@@ -402,7 +395,8 @@ def test_a_lost_postgres_session_is_tried_again(
                         not admin.execute(
                             "SELECT 1 FROM pg_stat_activity WHERE pid = %s", (pid,)
                         ).fetchall()
-                    )
+                    ),
+                    "the terminated backend to leave pg_stat_activity",
                 )
         return conn
 

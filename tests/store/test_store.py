@@ -19,12 +19,9 @@ from evoplat.records import (
 from evoplat.store import SqlStore, open_store
 
 from dbdump import query
+from sample_jobs import run_params
 
-PARAMS = {
-    "experiment": {"name": "e", "generations": 3, "rng": "default"},
-    "family": {"name": "arrowbot", "segments": 2},
-    "algorithm": {"name": "stochastic-pareto", "population": 3},
-}
+PARAMS = run_params()
 
 
 def new_experiment(name: str = "exp", runs: int = 3) -> NewExperiment:

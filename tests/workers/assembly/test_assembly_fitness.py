@@ -7,12 +7,13 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from test_assembly_simulate import random_controller
 
 from evoplat_workers.assembly._fitness import EP_START, V_LIMIT, coherence, positioning
 from evoplat_workers.assembly._options import SimOptions
 from evoplat_workers.assembly._replay import replay_data
 from evoplat_workers.assembly._simulate import simulate_batch, simulate_trace
+
+from assembly_controllers import random_controller
 
 
 @pytest.mark.parametrize("forms", [("final", "code"), ("best", "text")])

@@ -13,7 +13,6 @@ from typing import Any
 
 import numpy as np
 import pytest
-from test_assembly_simulate import random_controller
 
 from evoplat_workers.assembly._coefficients import scaffolded_fitness
 from evoplat_workers.assembly._ctrnn import Controller
@@ -37,6 +36,8 @@ from evoplat_workers.assembly._replay_scene import (
     scene_figure,
 )
 from evoplat_workers.assembly._simulate import simulate_batch, simulate_trace
+
+from assembly_controllers import random_controller
 
 OPTIONS = SimOptions(steps=40)
 EQUAL = "The replay reproduces the recorded metrics exactly."

@@ -15,26 +15,7 @@ from evoplat_workers.assembly._options import SimOptions
 from evoplat_workers.assembly._simulate import _adhesion, simulate_batch, simulate_trace
 from evoplat_workers.assembly._world import PART_IDS, ROBOT_IDS, build, clients
 
-
-def random_controller(seed: int) -> Controller:
-    """A dense random controller: it thrusts, spins, welds and tethers."""
-    rng = np.random.default_rng(seed)
-
-    def conns(sources: int, targets: int, n: int) -> tuple[tuple[int, int, float], ...]:
-        return tuple(
-            (int(rng.integers(sources)), int(rng.integers(targets)), float(rng.uniform(-3, 3)))
-            for _ in range(n)
-        )
-
-    return Controller(
-        tau=tuple(float(x) for x in rng.uniform(0.5, 2, 12)),
-        alpha=tuple(float(x) for x in rng.uniform(-1, 1, 12)),
-        initial=(-1.0,) * 12,
-        sensor_hidden=conns(11, 6, 20),
-        hidden_hidden=conns(6, 6, 10),
-        hidden_motor=conns(7, 6, 15),
-    )
-
+from assembly_controllers import random_controller
 
 SHORT = SimOptions(steps=200)
 
