@@ -422,11 +422,20 @@ def test_the_allowed_differences_are_documented() -> None:
             assert name in header, f"the sbatch script's header does not explain {name}"
 
 
+def under_ci() -> bool:
+    """True under a CI service (they set ``CI=true``), where every check must run."""
+    return os.environ.get("CI", "").strip().lower() in ("true", "1", "yes")
+
+
 def test_the_sbatch_script_is_valid_bash() -> None:
     proc = subprocess.run(["bash", "-n", str(SBATCH)], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     if shutil.which("shellcheck") is None:
-        pytest.skip("shellcheck is not installed (apt-get install shellcheck)")
+        missing = "shellcheck is not installed (apt-get install shellcheck; make test does)"
+        # A skipped check would pass CI without having run: only a developer may go without.
+        if under_ci():
+            pytest.fail(f"{missing}, and CI must run it")
+        pytest.skip(missing)
     proc = subprocess.run(["shellcheck", str(SBATCH)], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stdout + proc.stderr
 

@@ -1,23 +1,36 @@
-"""Every command the docs show runs: README.md's and the user guide's console examples.
+"""Every command the docs show runs, and says what the docs show it saying: README.md's and
+the user guide's console examples.
 
 Each command is run with the installed console script in a scratch folder (with ``jobs/``
-linked in), so a renamed option, a job file that no longer exists or a command that now fails
-makes this test fail. A command whose shown output begins with ``error:`` must fail, with that
-error. What is run differs from what is printed in these ways only, to keep the suite short:
-``evoplat run``/``submit`` of a job file get ``--set experiment.generations=2`` (or keep a
-smaller number they give), one replicate, and for the assembly family 40 simulation steps;
-``run``/``work``/``resume`` get ``--inline`` unless they name a Ray cluster; and a prompt the
-docs show answered with ``y`` is answered with ``--yes``.
+linked in), so a renamed option, a job file that no longer exists, a command that now fails or
+a message that now reads otherwise makes this test fail. A command whose shown output begins
+with ``error:`` must fail, with that error. What is run differs from what is printed in these
+ways only, to keep the suite short: ``evoplat run``/``submit`` of a job file get ``--set
+experiment.generations=2`` (or keep a smaller number they give), one replicate, and for the
+assembly family 40 simulation steps; ``run``/``work``/``resume`` get ``--inline`` unless they
+name a Ray cluster; and a prompt the docs show answered with ``y`` is answered with ``--yes``.
+A command shown in the background (``... &``) to be killed (``kill -9 %1``) is started in the
+background, stopped in its third generation write (``EVOPLAT_CRASH_AT``) and killed there, so
+that it is mid-run whatever the machine's speed; it must die of the signal.
+
+The output the docs show after a command must appear in what it prints (stdout and stderr), in
+order: a ``...`` line stands for lines left out, and the output may hold more lines (progress,
+say) than the docs show. Spaces and table rules are compared loosely; after a shortened command
+numbers are compared as ``#`` (and the word after them in the singular), and where the test
+added ``--inline``, the executor's name is not compared. The few outputs that a shortened run
+cannot give are listed in :data:`NOT_COMPARED`, with why.
 
 README.md's ``sh`` blocks run in order in one folder. Each ``console`` block of the user guide
 runs in a folder of its own, after the commands of an HTML comment before it that says what
 state the example assumes (``<!-- docs-test: setup CMD && CMD -->``), or in the previous
-block's folder (``<!-- docs-test: continue -->``); ``<!-- docs-test: skip REASON -->`` leaves a
-block out, saying why (the reasons are listed by ``pytest -rs``).
+block's folder (``<!-- docs-test: continue -->``), whose commands must then succeed again;
+``<!-- docs-test: skip REASON -->`` leaves a block out, saying why (the reasons are listed by
+``pytest -rs``).
 """
 
 from __future__ import annotations
 
+import itertools
 import os
 import re
 import shlex
@@ -30,7 +43,10 @@ import urllib.request
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import psutil
 import pytest
+
+from waiting import wait_until
 
 ROOT = Path(__file__).resolve().parent.parent
 BIN = Path(sys.executable).parent
@@ -39,10 +55,12 @@ LONG = 2  # generations of a shortened job
 
 @dataclass
 class Example:
-    """One command of the docs, with what it should say if it is shown to fail."""
+    """One command of the docs, with what it should say if it is shown to fail, and the
+    output the docs show after it (``...`` standing for lines left out)."""
 
     command: str
     error: str | None = None
+    shown: list[str] = field(default_factory=list)
 
 
 @dataclass
@@ -130,11 +148,13 @@ def guide_blocks() -> list[Block]:
             if not line.startswith("$ "):
                 continue
             command = re.split(r"\s{2,}#", line[2:])[0].strip()
-            shown = lines[i + 1] if i + 1 < len(lines) else ""
+            output = list(itertools.takewhile(lambda x: not x.startswith("$ "), lines[i + 1 :]))
+            shown = output[0] if output else ""
             error = shown[len("error: ") :] if shown.startswith("error: ") else None
             if shown.endswith("[y/N]: y"):
                 command += " --yes"  # answered at the prompt in the docs
-            block.examples.append(Example(command, error))
+                output = output[1:]  # the prompt is not printed when --yes answers it
+            block.examples.append(Example(command, error, output))
         if block.examples or block.skip:  # (a block of output alone shows no command)
             blocks.append(block)
     return blocks
@@ -155,8 +175,9 @@ def _folder(tmp: Path) -> Path:
     return folder
 
 
-def _dashboard(words: list[str], folder: Path, env: dict[str, str]) -> str:
-    """Start the dashboard, fetch its page, stop it; returns what went wrong, or ''."""
+def _dashboard(words: list[str], folder: Path, env: dict[str, str], shown: list[str]) -> str:
+    """Start the dashboard, compare what it prints with the docs, fetch its page, stop it;
+    returns what went wrong, or ''."""
     proc = subprocess.Popen(
         [*words, "--port", "0"] if "--port" not in words else words,
         cwd=folder, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
@@ -167,6 +188,12 @@ def _dashboard(words: list[str], folder: Path, env: dict[str, str]) -> str:
         found = re.search(r"http://[\w.:\[\]]+/\S*", line)
         if not found:
             return f"no address in {line!r} (exit {proc.poll()})"
+        # The docs show the default port (the test asks for a free one), and the line that
+        # follows the address is not read: the dashboard goes on running.
+        printed = re.sub(r"(http://127\.0\.0\.1:)\d+", r"\g<1>8765", line)
+        unshown = _unshown(shown[:1], [printed], numbers=True)
+        if unshown:
+            return unshown
         with urllib.request.urlopen(found.group(0), timeout=60) as page:
             return "" if page.status == 200 else f"status {page.status}"
     finally:
@@ -177,30 +204,142 @@ def _dashboard(words: list[str], folder: Path, env: dict[str, str]) -> str:
             proc.kill()
 
 
-def _run(example: Example, folder: Path, env: dict[str, str]) -> tuple[Path, str]:
-    """Run one example in ``folder``; returns the folder the next one runs in and what went
-    wrong ('' if nothing)."""
-    command = example.command
+STOP_AT = 3
+"""A command the docs run in the background (``&``) to ``kill`` it is stopped (SIGSTOP) in its
+STOP_AT-th generation write, mid-run whatever the machine's speed, and killed there."""
+
+NOT_COMPARED = {
+    "evoplat resume --workers 2": "a local Ray's plan and counts, of runs the setup queued",
+    "evoplat status --experiment quickstart": "a snapshot taken while a run was still running",
+    "evoplat status --experiment quickstart --runs": "a snapshot taken while a run was running",
+}
+"""Commands (as the docs print them) whose shown output the shortened examples cannot give,
+and why: their exit status is checked, not their output. (After a ``kill``, ``evoplat status``
+is not compared either: which runs had finished depends on how far the driver got.)"""
+
+_NUMBER = re.compile(r"-?\d+(?:,\d{3})*(?:\.\d+)?(?:e[-+]?\d+)?")
+
+
+def _normalized(line: str, numbers: bool, inlined: bool) -> str:
+    """``line`` compared loosely: runs of spaces and of table rules as one; unless
+    ``numbers``, every number as ``#`` and the word after it in the singular (a shortened
+    run's counts and timings differ); if ``inlined`` (the test added ``--inline``), the
+    executor unnamed."""
+    if not numbers:
+        line = re.sub(r"# (\w+?)s\b", r"# \1", _NUMBER.sub("#", line))
+    if inlined:
+        line = re.sub(r"on (InlineExecutor|local Ray) with", "on EXECUTOR with", line)
+    line = re.sub(r"([━─═])\1+", r"\1", line)
+    return " ".join(line.split())
+
+
+def _unshown(shown: list[str], said: list[str], numbers: bool, inlined: bool = False) -> str:
+    """The first line the docs show that the output lacks ('' if none): the shown lines must
+    come in the output in this order (a ``...`` line stands for lines left out; the output may
+    also hold lines the docs leave out, such as progress on stderr)."""
+    have = iter([_normalized(x, numbers, inlined) for x in said if x.strip()])
+    for line in shown:
+        want = _normalized(line, numbers, inlined)
+        if want in ("", "...") or any(want == got for got in have):
+            continue
+        return f"the docs show {line!r}, which is not in the output (in this order)"
+    return ""
+
+
+_ASSIGNMENT = re.compile(r"^(?P<name>[A-Za-z_]\w*)=(?P<value>.*)$")
+
+
+@dataclass
+class Session:
+    """Where the examples of a block run, and what they left: the folder, the environment,
+    whether a shortened command ran (so that counts may differ from the docs'), the commands
+    run in the background."""
+
+    folder: Path
+    env: dict[str, str]
+    shortened: bool = False
+    background: list[subprocess.Popen[str]] = field(default_factory=list)
+    killed: bool = False
+
+    def close(self) -> None:
+        """Kill what is still running in the background."""
+        for proc in self.background:
+            if proc.poll() is None:
+                proc.kill()
+            proc.wait()
+
+
+def _background(command: str, session: Session) -> str:
+    """Start ``command`` (shown ending with ``&``) and wait until it is stopped mid-run."""
+    env = {**session.env, "EVOPLAT_CRASH_AT": f"record:{STOP_AT}:stop"}
+    # In the hidden home folder: the examples may list the folder they run in.
+    log = Path(session.env["HOME"]) / f"background-{len(session.background)}.log"
+    with log.open("w") as out:
+        proc = subprocess.Popen(
+            ["bash", "-c", f"exec {_shortened(command.removesuffix('&').strip())}"],
+            cwd=session.folder, env=env, stdout=out, stderr=subprocess.STDOUT, text=True,
+            stdin=subprocess.DEVNULL,
+        )  # fmt: skip
+    session.background.append(proc)
+
+    def stopped() -> bool:
+        try:
+            return psutil.Process(proc.pid).status() == psutil.STATUS_STOPPED
+        except psutil.NoSuchProcess:
+            return False
+
+    wait_until(stopped, f"{command!r} stopped mid-run", processes=[proc], log=log)
+    return ""
+
+
+def _kill(command: str, session: Session) -> str:
+    """``kill -9 %1``: SIGKILL to the (stopped) background job; it must die of it."""
+    words = command.split()
+    if words[1:] != ["-9", "%1"] or not session.background:
+        return f"no background job for {command!r} (the docs show one with '&' first)"
+    proc = session.background[0]
+    proc.kill()
+    code = proc.wait(timeout=300)
+    session.killed = True
+    return "" if code == -signal.SIGKILL else f"{command!r}: the job ended with {code}"
+
+
+def _run(example: Example, session: Session) -> str:
+    """Run one example in the session; returns what went wrong ('' if nothing)."""
+    command, folder, env = example.command, session.folder, session.env
     if command.startswith("cd "):
         target = command[3:].strip()
         outside = ROOT.parent / target
-        return (outside if outside.is_dir() else folder / target), ""
+        session.folder = outside if outside.is_dir() else folder / target
+        return ""
     if command.startswith("evoplat dashboard"):
-        return folder, _dashboard(shlex.split(command), folder, env)
+        return _dashboard(shlex.split(command), folder, env, example.shown)
     if command.startswith("kill "):
-        return folder, ""  # shown with a job in the background; it is run in the foreground
+        return _kill(command, session)
+    if command.endswith("&"):
+        session.shortened = True
+        return _background(command, session)
+    assignment = _ASSIGNMENT.match(command)
+    if assignment and len(shlex.split(command)) == 1:  # a shell variable for what follows
+        (session.env[assignment["name"]],) = shlex.split(assignment["value"])
+        return ""
+    run = _shortened(command)
+    session.shortened |= run != command
+    inlined = "--inline" in shlex.split(run) and "--inline" not in shlex.split(command)
     proc = subprocess.run(
-        ["bash", "-c", _shortened(command)], cwd=folder, env=env, capture_output=True,
-        text=True, timeout=900, stdin=subprocess.DEVNULL,
+        ["bash", "-c", run], cwd=folder, env=env, stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT, text=True, timeout=900, stdin=subprocess.DEVNULL,
     )  # fmt: skip
-    said = f"exit {proc.returncode}\nstdout: {proc.stdout[-2000:]}\nstderr: {proc.stderr[-2000:]}"
-    if example.error is None:
-        return folder, "" if proc.returncode == 0 else said
-    first = proc.stderr.strip().splitlines()[0] if proc.stderr.strip() else ""
-    shown = re.split(r"[0-9'\"(]", example.error)[0].strip()
-    if proc.returncode == 0 or not first.startswith("error: " + shown):
-        return folder, f"the docs show 'error: {example.error}'\n{said}"
-    return folder, ""
+    said = f"exit {proc.returncode}\noutput: {proc.stdout[-3000:]}"
+    if example.error is None and proc.returncode != 0:
+        return said
+    if example.error is not None and proc.returncode == 0:
+        return f"the docs show 'error: {example.error}'\n{said}"
+    if command in NOT_COMPARED or (session.killed and command == "evoplat status"):
+        return ""
+    said_lines = proc.stdout.splitlines()
+    unshown = _unshown(example.shown, said_lines, not session.shortened, inlined)
+    return f"{unshown}\n{said}" if unshown else ""
 
 
 def _blocks() -> list[Block]:
@@ -225,15 +364,18 @@ def test_every_command_in_the_docs_runs(
     start = index
     while blocks[start].cont and start > 0:
         start -= 1
-    folder = _folder(tmp_path_factory.mktemp("docs"))
-    env = _environment(folder)
-    for earlier in blocks[start:index]:  # the blocks this one continues, run again
-        for example in [Example(c) for c in earlier.setup] + earlier.examples:
-            folder, _ = _run(example, folder, env)
-    for command in block.setup:
-        folder, problem = _run(Example(command), folder, env)
-        assert not problem, f"{block.where}: setup {command!r} failed: {problem}"
-    for example in block.examples:
-        folder, problem = _run(example, folder, env)
-        assert not problem, f"{block.where}: {example.command!r}: {problem}"
+    session = Session(folder := _folder(tmp_path_factory.mktemp("docs")), _environment(folder))
+    try:
+        for earlier in blocks[start:index]:  # the blocks this one continues, run again
+            for example in [Example(c) for c in earlier.setup] + earlier.examples:
+                problem = _run(example, session)
+                assert not problem, f"{earlier.where} (run again): {example.command!r}: {problem}"
+        for command in block.setup:
+            problem = _run(Example(command), session)
+            assert not problem, f"{block.where}: setup {command!r} failed: {problem}"
+        for example in block.examples:
+            problem = _run(example, session)
+            assert not problem, f"{block.where}: {example.command!r}: {problem}"
+    finally:
+        session.close()
     shutil.rmtree(folder / ".home", ignore_errors=True)

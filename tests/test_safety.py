@@ -779,18 +779,26 @@ FAILING_URLS = [
     "postgresql+psycopg2://postgres:s3cretpw@127.0.0.1/test",
 ]
 
+REFUSED_URLS = FAILING_URLS[3:]
+"""Of those, the ones refused before any connection is tried (a usage error, exit code 2); the
+others fail connecting (exit code 1)."""
+
 
 @pytest.mark.parametrize("url", FAILING_URLS)
 def test_failing_commands_do_not_print_or_log_the_password(
     tmp_path: Path, url: str, logs: pytest.LogCaptureFixture
 ) -> None:
     job = write_job(tmp_path, TINY_JOB, "tiny.toml")
+    # Each command names the database it could not use, with the password masked.
+    masked = url.replace(PASSWORD, "***")
+    assert masked != url
+    expected_code = 2 if url in REFUSED_URLS else 1
     for verbosity in ([], ["-vv"]):
         for args in command_lines(job, tmp_path / "out"):
             code, text = invoke([*verbosity, *args, "--db", url])
-            assert code != 0, (args, text)
+            assert code == expected_code, (args, text)
             assert PASSWORD not in text, (args, text)
-            assert "***" in text or "mysql" not in url, (args, text)
+            assert masked in text, (args, text)
     assert PASSWORD not in logs.text
 
 

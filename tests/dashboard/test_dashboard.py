@@ -9,6 +9,7 @@ import os
 import shutil
 import subprocess
 import sys
+import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -17,6 +18,7 @@ import pytest
 from conftest import write_job
 from dbdump import query
 from served import JOB, Served, serve, stop
+from unprivileged import launcher, other_user
 
 
 @pytest.fixture
@@ -86,35 +88,72 @@ def test_pages_and_errors(dashboard: Served) -> None:
 
 
 @pytest.mark.slow
-def test_it_serves_a_database_it_may_not_write(
-    tmp_path: Path, evoplat_bin: str, sqlite_url: str
-) -> None:
-    """Read-only: a SQLite file (and its folder) the dashboard may not write is served, and
-    stays byte for byte as it was."""
-    job = write_job(tmp_path, JOB)
-    done = subprocess.run(
-        [evoplat_bin, "run", str(job), "--inline", "-q", "--db", sqlite_url],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert done.returncode == 0, done.stderr
-    path = Path(sqlite_url.removeprefix("sqlite:///"))
-    before = path.read_bytes()
-    os.chmod(path, 0o444)
-    os.chmod(path.parent, 0o555)
+def test_it_serves_a_database_it_may_not_write(tmp_path: Path, evoplat_bin: str) -> None:
+    """Read-only: a SQLite file (mode 444, in a folder of mode 555) that the dashboard's user
+    may not write - as root, the dashboard runs as the user ``nobody`` - is served, and the
+    folder stays file for file, byte for byte, as it was."""
+    prefix = other_user()
+    base = Path(tempfile.mkdtemp(prefix="evoplat-dashboard-read-only-"))
+    base.chmod(0o755)  # pytest's tmp_path is private to this user
+    folder, home = base / "results", base / "home"
+    folder.mkdir()
+    home.mkdir()
+    home.chmod(0o777)
+    db = folder / "runs.db"
     try:
-        served = serve(evoplat_bin, "--db", sqlite_url)
+        job = write_job(tmp_path, JOB)
+        done = subprocess.run(
+            [evoplat_bin, "run", str(job), "--inline", "-q", "--db", str(db)],
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
+        assert done.returncode == 0, done.stderr
+        db.chmod(0o444)
+        folder.chmod(0o555)
+        before = {p.name: p.read_bytes() for p in folder.iterdir()}
+        assert list(before) == ["runs.db"]
+        # The dashboard's user may indeed neither write the file nor add one beside it.
+        tries = subprocess.run(
+            [*prefix, sys.executable, "-c", CANNOT_WRITE, str(db)],
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
+        assert tries.returncode == 0 and tries.stdout.split() == ["refused", "refused"], (
+            tries.stdout + tries.stderr
+        )
+        program = launcher(base / "evoplat-as-reader", evoplat_bin, prefix, home)
+        served = serve(str(program), "--db", str(db))
         try:
-            assert served.get("/api/experiments")[0] == 200
-            assert served.get("/experiments/1")[0] == 200
+            (listed,) = served.json("/api/experiments")  # type: ignore[misc]
+            assert listed["name"] == "dash"
+            assert served.get(f"/experiments/{listed['id']}")[0] == 200
             assert served.get("/api/runs/1/generations/2")[0] == 200
         finally:
             stop(served)
+        assert served.process.stderr is not None
+        said = served.process.stderr.read()
+        assert said.count("is read as an immutable file") == 1, said
+        assert {p.name: p.read_bytes() for p in folder.iterdir()} == before
     finally:
-        os.chmod(path.parent, 0o755)
-        os.chmod(path, 0o644)
-    assert path.read_bytes() == before
+        for path in (folder, db):
+            if path.exists():
+                path.chmod(0o755)
+        shutil.rmtree(base, ignore_errors=True)
+
+
+CANNOT_WRITE = """
+import os, sys
+db = sys.argv[1]
+for attempt in (lambda: open(db, "r+b"), lambda: open(db + "-probe", "xb")):
+    try:
+        attempt().close()
+        print("written")
+    except PermissionError:
+        print("refused")
+"""
+"""Prints, for the file given and for a new file beside it, whether this user may write it."""
 
 
 def _netns_possible() -> bool:

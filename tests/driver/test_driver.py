@@ -6,61 +6,29 @@ import math
 import subprocess
 import sys
 from pathlib import Path
-from typing import Any
 
 import psutil
 import pytest
 
 from evoplat.driver import Driver, Owner, holder_is_dead, submit
-from evoplat.execution import InlineExecutor
+from evoplat.execution import Chunk, InlineExecutor, Segment, Ticket
 from evoplat.jobs import load_job
-from evoplat.records import GenerationRecord, RunRecord
+from evoplat.records import GenerationRecord
 from evoplat.store import SqlStore, open_store
 
 import stubs
 from conftest import write_job
 from dbdump import assert_same_results, dump
-
-
-class Hook:
-    """A progress sink that can act after the n-th recorded generation."""
-
-    def __init__(self, after: int = -1, action: Any = None):
-        self.after, self.action, self.count = after, action, 0
-        self.records: list[GenerationRecord] = []
-
-    def claimed(self, runs: list[RunRecord]) -> None:
-        pass
-
-    def planned(self, description: str) -> None:
-        self.plan = description
-
-    def recorded(self, record: GenerationRecord, generations: int) -> None:
-        self.count += 1
-        self.records.append(record)
-        if self.count == self.after and self.action is not None:
-            self.action(record)
-
-    def finished(self, run_id: int, status: str) -> None:
-        pass
-
-
-def run_job(url: str, job: Path, overrides: list[str] | None = None, **driver_kw: Any) -> Any:
-    store = open_store(url)
-    try:
-        exp, _ = submit(store, load_job(job, overrides or []))
-        driver = Driver(store, InlineExecutor(), **driver_kw)
-        summary = driver.work(experiment_id=exp.id)
-        return exp, summary
-    finally:
-        store.close()
+from driver_runs import Hook, run_job
 
 
 def test_a_sweep_records_everything(db_url: str, small_job: Path) -> None:
     exp, summary = run_job(db_url, small_job)
-    assert sorted(summary.finished) == [1, 2, 3, 4] or len(summary.finished) == 4
     store = open_store(db_url)
     runs = store.runs(exp.id)
+    # Every run of the experiment (2 sweep points x 2 replicates), each finished once.
+    assert len(runs) == 4
+    assert sorted(summary.finished) == sorted(r.id for r in runs)
     assert {r.status for r in runs} == {"finished"}
     assert all(r.generation == 12 and r.lease_owner is None for r in runs)
     for run in runs:
@@ -97,9 +65,31 @@ def test_segment_and_generation_units_record_the_same(tmp_path: Path, small_job:
     assert_same_results(a, b)
 
 
+class WatchedExecutor(InlineExecutor):
+    """The inline executor, remembering which generation of which run each unit computes."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.units: list[tuple[int, int]] = []
+        """(run id, first generation the unit computes), in submission order."""
+
+    def submit(self, ticket: Ticket) -> Ticket:
+        """Note the unit's runs and generation, then run it."""
+        unit = ticket.unit
+        if isinstance(unit, Chunk):
+            self.units.append((unit.run_id, unit.generation))
+        elif isinstance(unit, Segment):
+            self.units.extend((s.setup.run_id, s.next_generation) for s in unit.states)
+        return super().submit(ticket)
+
+
 def test_a_run_whose_lease_is_taken_stops_at_once(sqlite_url: str, small_job: Path) -> None:
+    """Once another driver holds the run, this one records nothing more of it, and computes
+    nothing of it beyond the generation it may already have had in flight."""
     store = open_store(sqlite_url)
-    stolen: list[int] = []
+    stolen: list[GenerationRecord] = []
+    executor = WatchedExecutor()
+    units_before_the_steal: list[int] = []
 
     def steal(record: GenerationRecord) -> None:
         thief = SqlStore(sqlite_url)
@@ -107,23 +97,33 @@ def test_a_run_whose_lease_is_taken_stops_at_once(sqlite_url: str, small_job: Pa
         assert [r.id for r in thief.claim_runs("thief", limit=1, lease_seconds=600)] == [
             record.run_id
         ]
-        stolen.append(record.run_id)
+        stolen.append(record)
+        units_before_the_steal.append(len(executor.units))
         thief.close()
 
     exp, _ = submit(store, load_job(small_job, ["experiment.replicates=1"]))
-    driver = Driver(
-        store,
-        InlineExecutor(),
-        progress=Hook(after=3, action=steal),
-        execution={"unit": "generation"},
-    )
+    hook = Hook(after=3, action=steal)
+    driver = Driver(store, executor, progress=hook, execution={"unit": "generation"})
     summary = driver.work(experiment_id=exp.id)
-    (run_id,) = stolen
-    assert run_id in summary.lost
+    (taken,) = stolen
+    run_id, last = taken.run_id, taken.generation
+    assert summary.lost == [run_id]
+    (other,) = [r.id for r in store.runs(exp.id) if r.id != run_id]
+    assert summary.finished == [other]
     run = store.run(run_id)
     assert run.lease_owner == "thief" and run.status == "running"
-    assert run.generation is not None and run.generation < 12
-    assert len(summary.finished) == 1
+    # Nothing of the run was recorded after the steal: the store ends at the stolen generation,
+    # and the driver reported no later generation of it.
+    assert run.generation == last
+    recorded = [int(g[1]) for g in store.rows("generations", [run_id])]  # type: ignore[call-overload]
+    assert recorded == list(range(last + 1))
+    after = hook.records[hook.records.index(taken) + 1 :]
+    assert [r.generation for r in after if r.run_id == run_id] == []
+    # Of the run, at most the next generation (the one in flight) was computed after the steal.
+    (before,) = units_before_the_steal
+    computed_after = {g for r, g in executor.units[before:] if r == run_id}
+    assert computed_after <= {last + 1}, computed_after
+    assert summary.generations == len(hook.records)
     store.close()
 
 

@@ -8,8 +8,6 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from test_driver import Hook, run_job
-
 import evoplat.analysis as ea
 from evoplat.driver import Driver, submit
 from evoplat.execution import InlineExecutor
@@ -18,6 +16,7 @@ from evoplat.store import open_store
 
 from conftest import write_job
 from dbdump import assert_same_results
+from driver_runs import Hook, run_job
 
 JOB = """
 [experiment]

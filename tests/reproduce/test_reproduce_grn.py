@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import pytest
 from typer.testing import CliRunner
@@ -43,12 +44,113 @@ def test_replays_the_2015_server_generation_for_generation(tmp_path: Path, case:
     code, text = _reproduce(tmp_path, log, ini, "--quiet")
     assert code == 0, text
     assert "all 31 logged generations match" in text and "6 logged populations" in text
+    code, text = _reproduce(tmp_path, log, ini, "--json")
+    assert code == 0, text
+    report = json.loads(text)
+    assert (report["match"], report["first_difference"]) == (True, None)
+    assert (report["generations_compared"], report["populations_compared"]) == (31, 6)
 
 
 def test_2015_scores_rounded_to_12_digits_replay_with_score_format_12g(tmp_path: Path) -> None:
     log, ini = emulate(tmp_path, seed=5, generations=30, sparse=False, score_12g=True)
     code, text = _reproduce(tmp_path, log, ini, "--quiet", "--set", "family.score_format=12g")
     assert code == 0, text
+    assert "all 31 logged generations match" in text and "6 logged populations" in text
+
+
+def logged_best(log: Path, generation: int) -> dict[str, Any]:
+    """The best individual of ``generation`` as the log has it, in ``--json``'s terms."""
+    for line in log.read_text().splitlines():
+        fields = line.split()
+        if fields and fields[0] == str(generation):
+            return {
+                "generation": generation,
+                "score": fields[1],
+                "local_id": int(fields[2]),
+                "values": [int(v) for v in fields[3:]],
+            }
+    raise AssertionError(f"{log} has no generation {generation}")
+
+
+def tamper(log: Path, generation: int, field: int, value: str) -> None:
+    """Replace one field (1: score, 2: id, 3...: the genome) of ``generation``'s line."""
+    lines = log.read_text().splitlines()
+    (k,) = [k for k, line in enumerate(lines) if line.split()[:1] == [str(generation)]]
+    fields = lines[k].split()
+    assert fields[field] != value
+    fields[field] = value
+    lines[k] = " ".join(fields)
+    log.write_text("\n".join(lines) + "\n")
+
+
+def first_difference(text: str) -> dict[str, Any]:
+    """The ``--json`` report of a replay that did not match."""
+    report = json.loads(text)
+    assert report["match"] is False and report["generations_compared"] == 31, report
+    return dict(report["first_difference"])
+
+
+@pytest.mark.parametrize(
+    ("field", "value"), [(1, "0.5"), (2, "99999"), (3, "7")], ids=["score", "id", "genome"]
+)
+def test_a_tampered_log_line_is_the_first_difference(
+    tmp_path: Path, field: int, value: str
+) -> None:
+    log, ini = emulate(tmp_path, seed=1, generations=30, sparse=False)
+    true_line = logged_best(log, 16)
+    tamper(log, 16, field, value)
+    code, text = _reproduce(tmp_path, log, ini, "--json")
+    assert code == 1, text
+    difference = first_difference(text)
+    assert (difference["generation"], difference["what"]) == (16, "best individual")
+    assert difference["original"] == [logged_best(log, 16)]
+    assert difference["replay"] == [true_line]
+    assert difference["member"] is None and difference["members"] is None
+
+
+def test_a_tampered_log_is_reported_in_one_line(tmp_path: Path) -> None:
+    log, ini = emulate(tmp_path, seed=1, generations=30, sparse=False)
+    best = logged_best(log, 16)
+    tamper(log, 16, 1, "0.5")
+    code, text = _reproduce(tmp_path, log, ini)
+    assert code == 1, text
+    genome = " ".join(map(str, best["values"]))
+    assert (
+        f"generation 16 differs (best individual): the original has score 0.5 id "
+        f"{best['local_id']} genome {genome} - evoplat has score {best['score']} id "
+        f"{best['local_id']} genome {genome}"
+    ) in text.splitlines()
+    assert "logged generations match" not in text
+
+
+def test_a_run_with_other_settings_than_its_ini_says_is_a_difference(tmp_path: Path) -> None:
+    log, ini = emulate(tmp_path, seed=1, generations=30, sparse=False)
+    before = ini.read_text()
+    ini.write_text(
+        before.replace("secondObjectiveProbability = 0.25", "secondObjectiveProbability = 0.5")
+    )
+    assert ini.read_text() != before
+    code, text = _reproduce(tmp_path, log, ini, "--json")
+    assert code == 1, text
+    difference = first_difference(text)
+    # The first (random) population does not depend on the setting; selection does.
+    assert difference["generation"] >= 1 and difference["what"] == "best individual"
+    assert difference["original"] == [logged_best(log, difference["generation"])]
+    assert difference["replay"] != difference["original"]
+
+
+def test_a_log_replayed_with_another_seed_differs_from_the_first_generation(
+    tmp_path: Path,
+) -> None:
+    log, ini = emulate(tmp_path, seed=1, generations=30, sparse=False)
+    # The seed is read from the log's name (bestIndividual<seed>.log).
+    other = log.rename(log.with_name("bestIndividual2.log"))
+    code, text = _reproduce(tmp_path, other, ini, "--json")
+    assert code == 1, text
+    difference = first_difference(text)
+    assert (difference["generation"], difference["what"]) == (0, "best individual")
+    assert difference["original"] == [logged_best(other, 0)]
+    assert difference["replay"] != difference["original"]
 
 
 def test_a_population_in_another_order_is_a_difference(tmp_path: Path) -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import shutil
 import sqlite3
 from pathlib import Path
+from typing import Any
 
 import pytest
 import sqlalchemy as sa
@@ -13,7 +14,7 @@ from alembic.autogenerate import compare_metadata
 from alembic.runtime.migration import MigrationContext
 
 from evoplat.errors import NotFoundError, SchemaMismatchError
-from evoplat.store import SqlStore, open_store
+from evoplat.store import SqlStore, open_store, sqlite_path
 from evoplat.store._models import metadata
 from evoplat.store._schema import alembic_config, alembic_head, head_revision
 
@@ -87,51 +88,146 @@ def test_a_foreign_database_is_refused(sqlite_url: str) -> None:
         SqlStore(sqlite_url).upgrade_schema()
 
 
-def test_the_committed_revision_0001_database_opens_and_reads(tmp_path: Path) -> None:
-    """A database written at revision 0001 (tests/store/fixtures/rev0001.db) stays readable;
-    later revisions upgrade it in this test."""
-    copy = tmp_path / "old.db"
-    shutil.copy(FIXTURES / "rev0001.db", copy)
-    store = SqlStore(f"sqlite:///{copy}")
-    _before, after = store.upgrade_schema()
-    assert after == head_revision()
-    exp = store.experiment("small")
-    runs = store.runs(exp.id)
-    assert len(runs) == 4 and {r.status for r in runs} == {"finished"}
-    assert len(list(store.rows("genomes", [runs[0].id]))) > 12
-    assert len(list(store.rows("population", [runs[0].id]))) == 13 * 12
-    store.close()
+TABLES_0001 = (
+    "experiments",
+    "runs",
+    "genomes",
+    "generations",
+    "checkpoints",
+    "evaluation_failures",
+)
+"""The tables of revision 0001 (the fixture's), whose rows every later revision keeps."""
+
+VIEWS = ("population", "fronts")
 
 
-def test_every_revision_downgrades_and_upgrades_again_without_losing_rows(tmp_path: Path) -> None:
-    copy = tmp_path / "old.db"
-    shutil.copy(FIXTURES / "rev0001.db", copy)
-    url = f"sqlite:///{copy}"
-    SqlStore(url).upgrade_schema()
-
-    def counts() -> tuple[object, ...]:
-        with sqlite3.connect(copy) as conn:
-            return tuple(
-                conn.execute(f"SELECT count(*) FROM {t}").fetchone()[0]
-                for t in ("genomes", "generations", "population", "fronts")
-            )
-
-    def ddl(table: str) -> str:
-        with sqlite3.connect(copy) as conn:
-            return str(
-                conn.execute("SELECT sql FROM sqlite_master WHERE name = ?", (table,)).fetchone()[0]
-            )
-
-    before = counts()
-    assert before[0] > 0 and "WITHOUT ROWID" not in ddl("genomes")
+def contents(url: str, names: tuple[str, ...] = TABLES_0001 + VIEWS) -> dict[str, list[Any]]:
+    """Every row of each table or view in ``names``, in primary-key order (views: all columns),
+    as plain tuples: equal on SQLite and Postgres when the stored values are equal."""
     engine = sa.create_engine(url)
-    for target in ("0001", "head"):
+    try:
+        with engine.connect() as conn:
+            meta = sa.MetaData()
+            meta.reflect(conn, only=list(names), views=True)
+            out = {}
+            for name in names:
+                table = meta.tables[name]
+                order = list(table.primary_key.columns) or list(table.columns)
+                rows = conn.execute(sa.select(table).order_by(*order)).all()
+                out[name] = [tuple(row) for row in rows]
+            return out
+    finally:
+        engine.dispose()
+
+
+def revision_of(url: str) -> str | None:
+    """The revision Alembic reads from the database at ``url``."""
+    engine = sa.create_engine(url)
+    try:
+        with engine.connect() as conn:
+            return MigrationContext.configure(conn).get_current_revision()
+    finally:
+        engine.dispose()
+
+
+def fixture_0001_at(url: str) -> None:
+    """Make the empty database at ``url`` a copy of tests/store/fixtures/rev0001.db at revision
+    0001: on SQLite the file itself, on Postgres the 0001 schema with the file's rows."""
+    path = sqlite_path(url)
+    if path is not None:
+        shutil.copy(FIXTURES / "rev0001.db", path)
+        return
+    rows = contents(f"sqlite:///{FIXTURES / 'rev0001.db'}", TABLES_0001)
+    engine = sa.create_engine(url)
+    try:
         with engine.begin() as conn:
-            config = alembic_config(conn)
-            if target == "head":
-                command.upgrade(config, target)
-            else:
-                command.downgrade(config, target)
-        assert counts() == before
-        assert ("WITHOUT ROWID" in ddl("genomes")) == (target == "0001")
-    engine.dispose()
+            command.upgrade(alembic_config(conn), "0001")
+            meta = sa.MetaData()
+            meta.reflect(conn, only=list(TABLES_0001))
+            for name in TABLES_0001:  # in foreign-key order
+                table = meta.tables[name]
+                keys = [c.name for c in table.columns]
+                if rows[name]:
+                    conn.execute(
+                        table.insert(), [dict(zip(keys, r, strict=True)) for r in rows[name]]
+                    )
+    finally:
+        engine.dispose()
+
+
+def assert_same_rows(got: dict[str, list[Any]], expected: dict[str, list[Any]]) -> None:
+    """The same tables with the same rows, naming the first table and row that differ."""
+    assert got.keys() == expected.keys()
+    for name, rows in expected.items():
+        assert len(got[name]) == len(rows), f"{name}: {len(got[name])} rows, not {len(rows)}"
+        for a, b in zip(got[name], rows, strict=True):
+            assert a == b, f"{name}: the row keyed {b[:2]} changed"
+
+
+@pytest.fixture(scope="module")
+def rows_0001() -> dict[str, list[Any]]:
+    """The committed revision-0001 database's rows, read from the file with no migration."""
+    rows = contents(f"sqlite:///{FIXTURES / 'rev0001.db'}")
+    assert all(rows[name] for name in ("experiments", "runs", "genomes", "generations"))
+    return rows
+
+
+def test_the_committed_revision_0001_database_upgrades_with_every_row_unchanged(
+    db_url: str, rows_0001: dict[str, list[Any]]
+) -> None:
+    """A database written at revision 0001 (tests/store/fixtures/rev0001.db), on SQLite or
+    loaded into Postgres at 0001, upgrades to the head keeping every row as it was, and
+    evoplat then reads what was written."""
+    fixture_0001_at(db_url)
+    assert revision_of(db_url) == "0001"
+    assert_same_rows(contents(db_url), rows_0001)
+    store = SqlStore(db_url)
+    try:
+        assert store.upgrade_schema() == ("0001", head_revision())
+        assert revision_of(db_url) == head_revision()
+        assert_same_rows(contents(db_url), rows_0001)
+        assert query(db_url, "SELECT count(*) FROM lineages") == [(0,)]
+        # Read through evoplat, the runs are the fixture's, genome for genome.
+        exp = store.experiment("small")
+        runs = store.runs(exp.id)
+        assert len(runs) == 4 and {r.status for r in runs} == {"finished"}
+        for run in runs:
+            genomes = [tuple(g) for g in store.rows("genomes", [run.id])]
+            assert genomes == [g for g in rows_0001["genomes"] if g[0] == run.id]
+            assert len(list(store.rows("population", [run.id]))) == 13 * 12
+    finally:
+        store.close()
+
+
+def test_every_revision_downgrades_and_upgrades_again_without_changing_rows(
+    db_url: str, rows_0001: dict[str, list[Any]]
+) -> None:
+    fixture_0001_at(db_url)
+    SqlStore(db_url).upgrade_schema()
+    path = sqlite_path(db_url)
+
+    def without_rowid() -> bool | None:
+        """Whether SQLite keeps genomes WITHOUT ROWID (None on Postgres, which has no such)."""
+        if path is None:
+            return None
+        with sqlite3.connect(path) as conn:
+            (ddl,) = conn.execute("SELECT sql FROM sqlite_master WHERE name = 'genomes'").fetchone()
+        return "WITHOUT ROWID" in str(ddl)
+
+    assert_same_rows(contents(db_url), rows_0001)
+    assert without_rowid() in (False, None)
+    engine = sa.create_engine(db_url)
+    try:
+        for target in ("0001", "head"):
+            with engine.begin() as conn:
+                config = alembic_config(conn)
+                if target == "head":
+                    command.upgrade(config, target)
+                else:
+                    command.downgrade(config, target)
+            assert revision_of(db_url) == (head_revision() if target == "head" else "0001")
+            assert_same_rows(contents(db_url), rows_0001)
+            if path is not None:
+                assert without_rowid() == (target == "0001")
+    finally:
+        engine.dispose()

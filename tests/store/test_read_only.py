@@ -14,7 +14,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import pwd
 import shutil
 import sqlite3
 import stat
@@ -34,6 +33,7 @@ from evoplat.store import open_store
 from conftest import write_job
 from console_script import Outcome, assert_one_error_line, everything, run_all
 from sample_jobs import tiny_job
+from unprivileged import other_user
 
 JOB = tiny_job()
 
@@ -43,23 +43,6 @@ ANALYSIS = (
     "import sys, evoplat.analysis as ea; "
     "print(len(ea.runs_frame(sys.argv[1], 'tiny')), len(ea.generations_frame(sys.argv[1], 'tiny')))"
 )
-
-
-def other_user() -> tuple[str, ...]:
-    """What to put before a command to run it as a user that may not write the copies."""
-    if os.geteuid() != 0:
-        return ()
-    setpriv = shutil.which("setpriv")
-    if setpriv is None:
-        pytest.skip("running as root, and setpriv (util-linux) is not installed")
-    nobody = pwd.getpwnam("nobody")
-    prefix = (setpriv, f"--reuid={nobody.pw_uid}", f"--regid={nobody.pw_gid}", "--clear-groups")
-    probe = subprocess.run(
-        [*prefix, sys.executable, "-c", "import evoplat.cli"], capture_output=True, text=True
-    )
-    if probe.returncode != 0:
-        pytest.skip(f"the user nobody cannot import evoplat from {sys.executable}")
-    return prefix
 
 
 def status_json(out: Outcome) -> list[dict[str, object]]:
@@ -158,7 +141,9 @@ def test_a_database_this_user_may_not_write_can_be_read(
         ["export", "tiny", "--out", str(out), "--format", "csv", "--db", db],
         ["db", "check", "--db", db],
     ]
-    env = {"HOME": str(scratch)}
+    # No progress lines: an export slower than their interval (a loaded machine) would print
+    # some, and stderr must hold only the read-only note.
+    env = {"HOME": str(scratch), "EVOPLAT_PROGRESS_SECONDS": "86400"}
     outcomes = run_all(commands, scratch, env=env, prefix=prefix)
     analysis = subprocess.run(
         [*prefix, sys.executable, "-c", ANALYSIS, db],

@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import dataclasses
-import importlib.util
 import math
 import subprocess
 import sys
@@ -227,10 +226,6 @@ def test_coefficients_from_json() -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(
-    importlib.util.find_spec("evoplat_workers.assembly._simulate") is None,
-    reason="the assembly simulator is not there yet",
-)
 def test_two_genomes_through_evaluate_batch() -> None:
     p = family.resolve({"steps": 40})
     stream = DefaultStream.seeded(6)
