@@ -56,17 +56,44 @@ def db_url(request: pytest.FixtureRequest) -> str:
     return str(request.getfixturevalue("postgres_url"))
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _one_undisturbed_run_per_job(
+    request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
+) -> Iterator[None]:
+    """dbdump.undisturbed runs each job once per test run. Under pytest-xdist each process's
+    temporary folder is one folder of the run's (``.../pytest-N/popen-gw0``), so the run's own
+    folder is its parent; without xdist it is the session's own (its parent holds earlier
+    runs, whose references the code may no longer give)."""
+    import dbdump
+
+    base = tmp_path_factory.getbasetemp()
+    run = base.parent if hasattr(request.config, "workerinput") else base
+    dbdump.keep_references_in(run / "undisturbed")
+    try:
+        yield None
+    finally:
+        dbdump.keep_references_in(None)
+
+
 @pytest.fixture(scope="session")
 def ray_cluster() -> Iterator[None]:
     """One small local Ray for the whole session (2 workers). Its workers find the test
     stand-in families (``counting`` and ``scaffolded`` of tests/stubs.py) by the entry points
-    of tests/evoplat_test_stubs-0.dist-info, since tests/ is on their path."""
+    of tests/evoplat_test_stubs-0.dist-info, since tests/ is on their path.
+
+    Only Ray's processes get that path: the raylet, which starts the workers with its own
+    environment, copies this process's when the executor starts Ray, and the variable is put
+    back as it was as soon as Ray is up, so later tests (and the processes they start) see the
+    environment they were given.
+    """
     from evoplat.execution import ray_executor
 
-    os.environ["PYTHONPATH"] = os.pathsep.join(
-        [str(ROOT / "tests"), *filter(None, [os.environ.get("PYTHONPATH")])]
-    )
-    executor = ray_executor(num_cpus=2)
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv(
+            "PYTHONPATH",
+            os.pathsep.join([str(ROOT / "tests"), *filter(None, [os.environ.get("PYTHONPATH")])]),
+        )
+        executor = ray_executor(num_cpus=2)
     try:
         yield None
     finally:

@@ -2,15 +2,21 @@
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
+import json
+import os
 import sqlite3
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import filelock
 import sqlalchemy as sa
 
 from evoplat.driver import Driver, submit
 from evoplat.execution import InlineExecutor
-from evoplat.jobs import load_job
+from evoplat.jobs import JobSpec, load_job
 from evoplat.store import open_store
 
 
@@ -75,17 +81,87 @@ def recorded(db: Path) -> int:
         return 0
 
 
-def undisturbed(folder: Path, job: Path, name: str = "reference.db") -> str:
-    """The URL of a SQLite database in ``folder`` holding ``job`` run inline, undisturbed: the
-    results that a disturbed run of it must equal."""
-    url = f"sqlite:///{folder / name}"
-    store = open_store(url)
+_references: Path | None = None
+"""Where :func:`undisturbed` keeps the reference runs of this test run (set by conftest's
+session fixture: one folder for all pytest-xdist processes of the run), or ``None``: every call
+runs its job again."""
+
+
+def keep_references_in(folder: Path | None) -> None:
+    """Make :func:`undisturbed` run each job once in ``folder`` and copy that database for
+    every later call, from any process that uses the same folder (``None``: no reuse)."""
+    global _references
+    if folder is not None:
+        folder.mkdir(parents=True, exist_ok=True)
+    _references = folder
+
+
+def reference_key(job: JobSpec) -> str:
+    """What determines an undisturbed run's results, as a file name: the job after overrides,
+    and the EVOPLAT_ variables of the environment (the stand-in families read some). The code,
+    which decides them too, does not change within a test run, and references live no longer
+    than one."""
+    env = {k: v for k, v in os.environ.items() if k.startswith("EVOPLAT_")}
+    text = json.dumps({"job": job.document, "env": env}, sort_keys=True, default=repr)
+    return hashlib.sha256(text.encode()).hexdigest()[:32]
+
+
+def _run_inline(path: Path, job: JobSpec) -> None:
+    """Run ``job`` to its end inline into a new SQLite database at ``path``."""
+    store = open_store(f"sqlite:///{path}")
     try:
-        exp, _ = submit(store, load_job(job))
+        exp, _ = submit(store, job)
         Driver(store, InlineExecutor()).work(experiment_id=exp.id)
     finally:
         store.close()
-    return url
+
+
+def _copy_database(source: Path, target: Path) -> None:
+    """A consistent copy of the SQLite database ``source`` (with what its -wal holds)."""
+    with (
+        contextlib.closing(sqlite3.connect(source)) as src,
+        contextlib.closing(sqlite3.connect(target)) as dst,
+    ):
+        src.backup(dst)
+
+
+def _remove_database(path: Path) -> None:
+    """Remove the SQLite database at ``path`` with its -wal and -shm, if there are any."""
+    for file in (path, Path(f"{path}-wal"), Path(f"{path}-shm")):
+        file.unlink(missing_ok=True)
+
+
+def undisturbed(
+    folder: Path, job: Path, name: str = "reference.db", overrides: Sequence[str] = ()
+) -> str:
+    """The URL of a SQLite database in ``folder`` holding ``job`` (with ``--set`` style
+    ``overrides``) run inline, undisturbed: the results that a disturbed run of it must equal.
+
+    A job is run once per test run (see :func:`keep_references_in`): the first call runs it,
+    holding a file lock so that another process asking for the same job meanwhile waits for it
+    instead of running it too, and each call gets its own copy (a test may write to its
+    database).
+    """
+    spec = load_job(job, overrides)
+    target = folder / name
+    if _references is None:
+        _run_inline(target, spec)
+        return f"sqlite:///{target}"
+    key = reference_key(spec)
+    done = _references / f"{key}.db"
+    with filelock.FileLock(_references / f"{key}.lock"):
+        if not done.exists():
+            # Run under other names, renamed when whole: a process killed half-way leaves
+            # no database that looks done (and the next one clears what it left).
+            partial, copy = _references / f"{key}.partial.db", _references / f"{key}.copy.db"
+            _remove_database(partial)
+            _remove_database(copy)
+            _run_inline(partial, spec)
+            _copy_database(partial, copy)
+            copy.rename(done)
+            _remove_database(partial)
+    _copy_database(done, target)
+    return f"sqlite:///{target}"
 
 
 def query(url: str, sql: str) -> list[tuple[Any, ...]]:

@@ -22,8 +22,13 @@ def run(*command: str) -> subprocess.CompletedProcess[str]:
 @pytest.mark.slow
 def test_mypy_strict() -> None:
     """pyproject.toml's [tool.mypy]: strict, every package, unchecked imports only for the
-    untyped third-party packages it names."""
-    proc = run(str(BIN / "mypy"), "--no-incremental")
+    untyped third-party packages it names.
+
+    Incremental, with the cache that `make lint` shares (.mypy_cache, which mypy keeps out of
+    git): a module is checked again when it or a module it depends on changed, so a fresh
+    clone checks everything once and a later run only what changed.
+    """
+    proc = run(str(BIN / "mypy"))
     assert proc.returncode == 0, proc.stdout + proc.stderr
 
 

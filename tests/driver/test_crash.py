@@ -7,19 +7,14 @@ import os
 import signal
 import sqlite3
 import subprocess
-import time
 from pathlib import Path
 
 import psutil
 import pytest
 
-from evoplat.driver import Driver, submit
-from evoplat.execution import InlineExecutor
-from evoplat.jobs import load_job
-from evoplat.store import open_store
-
 from conftest import write_job
-from dbdump import assert_same_results
+from dbdump import assert_same_results, undisturbed
+from waiting import wait_until
 
 pytestmark = [pytest.mark.slow, pytest.mark.crash]
 
@@ -78,6 +73,7 @@ TOTAL = 4 * 601
 
 
 def recorded(db: Path) -> int:
+    """Generations recorded so far, over every run (read while the run writes)."""
     if not db.exists():
         return 0
     try:
@@ -96,24 +92,18 @@ def kill_tree(proc: subprocess.Popen[bytes]) -> None:
         children = []
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
-    time.sleep(0.5)
     for child in children:
         with contextlib.suppress(psutil.NoSuchProcess):
             child.kill()
-
-
-def uninterrupted(folder: Path, text: str) -> str:
-    url = f"sqlite:///{folder / 'reference.db'}"
-    store = open_store(url)
-    exp, _ = submit(store, load_job(write_job(folder, text)))
-    Driver(store, InlineExecutor()).work(experiment_id=exp.id)
-    store.close()
-    return url
+    psutil.wait_procs(children, timeout=60)
 
 
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory: pytest.TempPathFactory) -> dict[str, str]:
-    return {name: uninterrupted(tmp_path_factory.mktemp(name), text) for name, text in JOBS.items()}
+    folders = {name: tmp_path_factory.mktemp(name) for name in JOBS}
+    return {
+        name: undisturbed(folder, write_job(folder, JOBS[name])) for name, folder in folders.items()
+    }
 
 
 @pytest.mark.parametrize(
@@ -127,19 +117,23 @@ def test_sigkill_then_resume_equals_the_uninterrupted_run(
     db = tmp_path / "crash.db"
     # A lease of a day: the resume below can only finish if it sees at once that the holder
     # is dead (same host), whatever the machine's speed; no clock is read to show it.
-    proc = subprocess.Popen(
-        [
-            evoplat_bin, "run", str(job), "--db", str(db), "--quiet", "--workers", "2",
-            "--lease-seconds", "86400",
-        ],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-    )  # fmt: skip
-    deadline = time.monotonic() + 900  # against a hang only
-    while recorded(db) < fraction * TOTAL:
-        assert proc.poll() is None, proc.stderr.read().decode() if proc.stderr else ""
-        assert time.monotonic() < deadline, "the run did not get far enough"
-        time.sleep(0.02)
+    log = tmp_path / "run.log"
+    with log.open("wb") as err:
+        proc = subprocess.Popen(
+            [
+                evoplat_bin, "run", str(job), "--db", str(db), "--quiet", "--workers", "2",
+                "--lease-seconds", "86400",
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=err,
+        )  # fmt: skip
+    wait_until(
+        lambda: recorded(db) >= fraction * TOTAL,
+        f"{fraction:.0%} of the generations recorded",
+        processes=[proc],
+        log=log,
+        interval=0.02,
+    )
     kill_tree(proc)
     at_kill = recorded(db)
     assert 0 < at_kill < TOTAL, "killed too late: the run had finished"

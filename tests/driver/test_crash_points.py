@@ -1,32 +1,30 @@
-"""Exact resume at any moment: a real `evoplat run` killed with SIGKILL at 23 points of a
-sweep - 14 inside a generation's write on SQLite and 3 on Postgres (after the generation's
-statements, before their commit), 6 at moments chosen by the clock (in a longer sweep) - then
-resumed with `evoplat resume`. Every time, nothing is half-written after the kill, and the
-final database equals the uninterrupted run's."""
+"""Exact resume at any moment: a real `evoplat run` killed with SIGKILL inside a generation's
+write (after its statements, before their commit) - at every boundary of the sweep's writes
+and at a fixed sample of the writes between them, on SQLite, and at three of them on Postgres -
+and at 4 moments chosen by the clock (in a longer sweep), then resumed with `evoplat resume`.
+Every time, nothing is half-written after the kill, and the final database equals the
+undisturbed run's."""
 
 from __future__ import annotations
 
 import os
 import signal
 import subprocess
-import time
 from pathlib import Path
 from typing import Any
 
 import pytest
 
 from evoplat._faults import VARIABLE
-from evoplat.driver import Driver, submit
-from evoplat.execution import InlineExecutor
-from evoplat.jobs import load_job
 from evoplat.store import open_store
 
 from conftest import write_job
-from dbdump import assert_same_results, query, recorded
+from dbdump import assert_same_results, query, recorded, undisturbed
+from waiting import wait_until
 
 pytestmark = [pytest.mark.slow, pytest.mark.crash]
 
-JOB = """
+SWEEP = """
 [experiment]
 name = "points"
 seed = 11
@@ -44,36 +42,48 @@ p_cc = 0.5
 [sweep]
 "family.p_morphology" = [0.0, 0.2]
 """
-WRITES = 2 * 151  # one generation write per generation per run
+# Each run in two segment tasks whatever the machine's speed: the first is one generation (its
+# cost not yet measured), the second the rest of the run (the largest task_seconds), so the
+# writes come in the order ORDER says.
+JOB = f"""{SWEEP}
+[execution]
+unit = "segment"
+task_seconds = 3600
+"""
+GENERATIONS = 151
+WRITES = 2 * GENERATIONS  # one generation write per generation per run
+# The inline driver's writes, (grid point, generation) in order: it records a segment's
+# generations after sending (here: computing) the run's next segment, so both runs' generation
+# 0 come first, then the whole of the first run, then the whole of the second.
+ORDER = [(0, 0), (1, 0)] + [(point, g) for point in (0, 1) for g in range(1, GENERATIONS)]
+assert len(ORDER) == WRITES
 
-# Writes spread over the sweep, the first and the last included.
-IN_WRITE = [1, 2, 17, 50, 77, 120, 151, 152, 180, 213, 250, 277, 301, 302]
-IN_WRITE_POSTGRES = [1, 151, 302]
+# Every boundary: the first write (nothing recorded yet), the second run's first, each run's
+# second segment's first (a run with only generation 0 recorded; for the second run, the
+# first run finished), each run's last (the run complete but for one generation), the last.
+BOUNDARIES = [1, 2, 3, 152, 153, 302]
+# Interior writes, fixed: one early and one late inside each run's long segment.
+INTERIOR = [40, 120, 190, 270]
+IN_WRITE = sorted(BOUNDARIES + INTERIOR)
+IN_WRITE_POSTGRES = [1, 152, 302]
 # By the clock, a longer sweep (a generation takes about a millisecond here, so the short one
 # could end between a look at the database and the signal), killed once the share of its
 # writes below is recorded; the last leaves hundreds of writes to go.
-CLOCK_JOB = JOB.replace("generations = 150", "generations = 1500")
+CLOCK_JOB = SWEEP.replace("generations = 150", "generations = 1500")
 CLOCK_WRITES = 2 * 1501
 BY_CLOCK = [0.05, 0.35, 0.65, 0.8]
 
 
-def uninterrupted(folder: Path, job: str) -> str:
-    url = f"sqlite:///{folder / 'reference.db'}"
-    store = open_store(url)
-    exp, _ = submit(store, load_job(write_job(folder, job)))
-    Driver(store, InlineExecutor()).work(experiment_id=exp.id)
-    store.close()
-    return url
-
-
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory: pytest.TempPathFactory) -> str:
-    return uninterrupted(tmp_path_factory.mktemp("points-reference"), JOB)
+    folder = tmp_path_factory.mktemp("points-reference")
+    return undisturbed(folder, write_job(folder, JOB))
 
 
 @pytest.fixture(scope="module")
 def clock_reference(tmp_path_factory: pytest.TempPathFactory) -> str:
-    return uninterrupted(tmp_path_factory.mktemp("clock-reference"), CLOCK_JOB)
+    folder = tmp_path_factory.mktemp("clock-reference")
+    return undisturbed(folder, write_job(folder, CLOCK_JOB))
 
 
 def count_generations(url: str) -> int:
@@ -125,8 +135,13 @@ def killed_in_write(job: Path, url: str, evoplat_bin: str, write: int) -> None:
         timeout=300,
     )
     assert run.returncode == -signal.SIGKILL, run.stderr
-    # The write that was under way is not there; all before it are.
-    assert count_generations(url) == write - 1
+    # The write that was under way is not there; all before it are (so the kill was where
+    # ORDER says: a boundary is the boundary it is named as).
+    written = query(
+        url,
+        "SELECT r.point_index, g.generation FROM generations g JOIN runs r ON r.id = g.run_id",
+    )
+    assert sorted(written) == sorted(ORDER[: write - 1]), "the writes came in another order"
     assert_nothing_half_written(url)
 
 
@@ -167,16 +182,20 @@ def test_killed_at_a_moment_chosen_by_the_clock(
 ) -> None:
     job = write_job(tmp_path, CLOCK_JOB)
     db = tmp_path / "crash.db"
-    proc = subprocess.Popen(
-        [evoplat_bin, "run", str(job), "--db", str(db), "--inline", "--quiet"],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
+    log = tmp_path / "run.log"
+    with log.open("wb") as err:
+        proc = subprocess.Popen(
+            [evoplat_bin, "run", str(job), "--db", str(db), "--inline", "--quiet"],
+            stdout=subprocess.DEVNULL,
+            stderr=err,
+        )
+    wait_until(
+        lambda: recorded(db) >= fraction * CLOCK_WRITES,
+        f"{fraction:.0%} of the writes recorded",
+        processes=[proc],
+        log=log,
+        interval=0.005,
     )
-    deadline = time.monotonic() + 120
-    while recorded(db) < fraction * CLOCK_WRITES:
-        assert proc.poll() is None, proc.stderr.read().decode() if proc.stderr else ""
-        assert time.monotonic() < deadline
-        time.sleep(0.005)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     assert 0 < recorded(db) < CLOCK_WRITES
