@@ -1,108 +1,186 @@
 """Ctrl-C (SIGINT) and SIGTERM stop a real `evoplat run` cleanly: the generation in flight is
 abandoned, every held run is released and marked interrupted, the exit status says which
-signal, the message says how to resume - and resuming gives the uninterrupted results."""
+signal, the message says how many runs were interrupted and which command resumes them - and
+that command, run as printed, gives the uninterrupted results.
+
+The signal is sent once the run has recorded a few generations. So that the run is then still
+far from its end however fast or busy the machine is, two of the three runs work the
+``synthetic`` family, whose evaluations sleep a set time; one works Arrowbot, so that resuming
+a real family is compared with its uninterrupted run too (its remaining work is seconds of
+computing, and a busy machine only makes that longer)."""
 
 from __future__ import annotations
 
+import re
+import shlex
 import signal
 import sqlite3
 import subprocess
-import time
+from collections.abc import Callable
 from pathlib import Path
 
 import psutil
 import pytest
 
-from evoplat.driver import Driver, submit
-from evoplat.execution import InlineExecutor
-from evoplat.jobs import load_job
-from evoplat.store import open_store
-
 from conftest import write_job
-from dbdump import assert_same_results, recorded
+from dbdump import assert_same_results, recorded, undisturbed
+from waiting import wait_until
 
 pytestmark = [pytest.mark.slow]
 
-JOB = """
-[experiment]
-name = "stop"
-seed = 8
-replicates = 2
-generations = 700
+JOBS = {
+    # 4 runs of 61 generations, 10 genomes a generation slept for 2 ms each: about 5 s of
+    # sleeping inline, 2.5 s on two workers, far longer than the few generations waited for.
+    "synthetic": """
+        [experiment]
+        name = "stop"
+        seed = 8
+        replicates = 2
+        generations = 60
 
-[family]
-name = "arrowbot"
-segments = 3
+        [family]
+        name = "synthetic"
+        cost = 0.002
 
-[algorithm]
-name = "stochastic-pareto"
-population = 30
+        [algorithm]
+        name = "stochastic-pareto"
+        population = 10
 
-[sweep]
-"family.p_morphology" = [0.0, 0.2]
+        [sweep]
+        "family.step" = [0.1, 0.2]
 
-[execution]
-task_seconds = 0.2
-"""
+        [execution]
+        task_seconds = 0.2
+        """,
+    # 4 runs of 201 generations of 30 genomes: about 3 s of computing on an idle core here.
+    "arrowbot": """
+        [experiment]
+        name = "stop"
+        seed = 8
+        replicates = 2
+        generations = 200
+
+        [family]
+        name = "arrowbot"
+        segments = 3
+
+        [algorithm]
+        name = "stochastic-pareto"
+        population = 30
+
+        [sweep]
+        "family.p_morphology" = [0.0, 0.2]
+
+        [execution]
+        task_seconds = 0.2
+        """,
+}
+RUNS = 4
+STOP_AFTER = RUNS
+"""Generations recorded before the signal is sent: the stopped runs have results to resume
+from."""
+STOPPED = re.compile(
+    r"^stopped: (\d+) runs interrupted, (\d+) finished; continue with: (.*)$", re.MULTILINE
+)
 
 
 @pytest.fixture(scope="module")
-def reference(tmp_path_factory: pytest.TempPathFactory) -> str:
-    folder = tmp_path_factory.mktemp("stop-reference")
-    url = f"sqlite:///{folder / 'reference.db'}"
-    store = open_store(url)
-    exp, _ = submit(store, load_job(write_job(folder, JOB)))
-    Driver(store, InlineExecutor()).work(experiment_id=exp.id)
-    store.close()
-    return url
+def reference(tmp_path_factory: pytest.TempPathFactory) -> Callable[[str], str]:
+    """The URL of the uninterrupted results of ``JOBS[family]``, computed once per family."""
+    made: dict[str, str] = {}
+
+    def of(family: str) -> str:
+        if family not in made:
+            folder = tmp_path_factory.mktemp(f"stop-reference-{family}")
+            made[family] = undisturbed(folder, write_job(folder, JOBS[family]))
+        return made[family]
+
+    return of
+
+
+def gone(processes: list[psutil.Process]) -> bool:
+    """Whether every one of ``processes`` has exited (a zombie counts as exited)."""
+    for process in processes:
+        try:
+            if process.is_running() and process.status() != psutil.STATUS_ZOMBIE:
+                return False
+        except psutil.NoSuchProcess:
+            pass
+    return True
 
 
 @pytest.mark.parametrize(
-    "signum, executor",
-    [(signal.SIGINT, "inline"), (signal.SIGTERM, "inline"), (signal.SIGTERM, "ray")],
-    ids=["SIGINT-inline", "SIGTERM-inline", "SIGTERM-ray"],
+    "signum, executor, family",
+    [
+        (signal.SIGINT, "inline", "synthetic"),
+        (signal.SIGTERM, "inline", "arrowbot"),
+        (signal.SIGTERM, "ray", "synthetic"),
+    ],
+    ids=["SIGINT-inline", "SIGTERM-inline-arrowbot", "SIGTERM-ray"],
 )
 def test_a_signal_stops_cleanly_and_resume_finishes(
-    reference: str, tmp_path: Path, evoplat_bin: str, signum: signal.Signals, executor: str
+    reference: Callable[[str], str],
+    tmp_path: Path,
+    evoplat_bin: str,
+    signum: signal.Signals,
+    executor: str,
+    family: str,
 ) -> None:
-    job = write_job(tmp_path, JOB)
+    job = write_job(tmp_path, JOBS[family])
+    expected = reference(family)
 
     db = tmp_path / "stopped.db"
+    log = tmp_path / "run.log"
     where = ["--inline"] if executor == "inline" else ["--workers", "2"]
-    proc = subprocess.Popen(
-        [evoplat_bin, "run", str(job), "--db", str(db), "--quiet", *where],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    deadline = time.monotonic() + 120
-    while recorded(db) < 600:
-        assert proc.poll() is None, proc.communicate()[1]
-        assert time.monotonic() < deadline
-        time.sleep(0.02)
-    children = psutil.Process(proc.pid).children(recursive=True)
-    proc.send_signal(signum)
-    _out, err = proc.communicate(timeout=120)
+    with log.open("w") as stderr:
+        proc = subprocess.Popen(
+            [evoplat_bin, "run", str(job), "--db", str(db), "--quiet", *where],
+            stdout=subprocess.DEVNULL,
+            stderr=stderr,
+            text=True,
+        )
+    try:
+        wait_until(
+            lambda: recorded(db) >= STOP_AFTER,
+            f"{STOP_AFTER} generations recorded",
+            processes=[proc],
+            log=log,
+        )
+        children = psutil.Process(proc.pid).children(recursive=True)
+        proc.send_signal(signum)
+        proc.wait(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    err = log.read_text()
     assert proc.returncode == (130 if signum == signal.SIGINT else 143), err
-    assert f"continue with: evoplat resume --db {db}" in err or "evoplat resume --db" in err
-    assert "runs interrupted" in err or "run interrupted" in err
     assert "Traceback" not in err
 
     # Nothing is held any more, and every unfinished run is interrupted (none "running").
     with sqlite3.connect(db) as conn:
         rows = conn.execute("SELECT status, lease_owner FROM runs").fetchall()
     assert all(owner is None for _status, owner in rows)
-    assert {status for status, _ in rows} <= {"interrupted", "finished"}
-    assert "interrupted" in {status for status, _ in rows}
+    statuses = [status for status, _ in rows]
+    assert set(statuses) <= {"interrupted", "finished"}
+    assert "interrupted" in statuses
+
+    # The message counts the runs as the database has them, and names this database.
+    stopped = STOPPED.search(err)
+    assert stopped, err
+    assert int(stopped[1]) == statuses.count("interrupted"), err
+    assert int(stopped[2]) == statuses.count("finished"), err
+    resume = shlex.split(stopped[3])
+    assert resume == ["evoplat", "resume", "--db", f"sqlite:///{db}"], err
+
     # The driver's Ray went with it.
-    time.sleep(1.0)
-    assert not [c for c in children if c.is_running() and c.status() != psutil.STATUS_ZOMBIE]
+    wait_until(lambda: gone(children), "the stopped driver's child processes to exit")
 
     done = subprocess.run(
-        [evoplat_bin, "resume", "--db", str(db), "--quiet", "--inline"],
+        [evoplat_bin, *resume[1:], "--quiet", "--inline"],
         capture_output=True,
         text=True,
         timeout=300,
     )
     assert done.returncode == 0, done.stderr
-    assert_same_results(reference, f"sqlite:///{db}")
+    assert_same_results(expected, f"sqlite:///{db}")

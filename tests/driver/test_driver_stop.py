@@ -3,25 +3,29 @@ process (the inline executor): while measuring evaluation cost, inside a long se
 between a generation's chunks. The work in hand is abandoned - no generation half-written - and
 the held runs are released as interrupted.
 
-The family is the slow test stub: each genome takes 10 ms, and each evaluation call appends a
-line to the file ``EVOPLAT_STUB_EVALUATING`` names; a watcher thread calls ``stop()`` once that
-file has a given number of lines, and the test counts the calls made after it."""
+The family is the slow test stub (each genome takes 10 ms). Its N-th evaluation call calls
+``stop()`` itself as it begins, as a signal handler would that ran then, and notes which work
+function it is in; the test counts the calls made after it. So the stop comes inside the call
+the test names however fast or busy the machine is (a watcher thread polling for the N-th call
+may wake up calls later)."""
 
 from __future__ import annotations
 
-import threading
-import time
+import inspect
+from collections.abc import Sequence
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from evoplat.driver import Driver, submit
 from evoplat.execution import InlineExecutor
+from evoplat.families import Params
 from evoplat.jobs import load_job
 from evoplat.store import open_store
 
 from conftest import write_job
-from stubs import EVALUATING
+from stubs import SlowFamily
 
 JOB = """
 [experiment]
@@ -46,18 +50,29 @@ task_seconds = {task_seconds}
 """
 
 
-def lines(path: Path) -> int:
-    return len(path.read_text().splitlines()) if path.exists() else 0
+WORK_UNITS = ("probe_cost", "advance_runs", "evaluate_genomes")
+"""The work functions of evoplat.execution that evaluate genomes."""
+
+
+def work_unit() -> str | None:
+    """The work function the calling evaluation runs in (the innermost one on the stack)."""
+    return next((f.function for f in inspect.stack() if f.function in WORK_UNITS), None)
 
 
 # A forced segment unit starts with one-generation segments (its cost is not measured), then
 # sizes them to task_seconds: with an hour, a run's second segment is 1000 generations long. The
 # inline executor runs each run's first segment as it is submitted (calls 1 and 2); the first
 # result is recorded after run 1's second segment is sent, and the stop comes inside that one
-# (call 3), so run 1's generation 0 is the only one recorded.
+# (call 3), so run 1's generation 0 is the only one recorded. Measuring the cost of a generation
+# of 5000 genomes times batches of 1, 2, 4, ... 128 genomes after a warm-up (calls 1 to 9); the
+# chunks of a generation follow (call 12 is its third).
 @pytest.mark.parametrize(
-    "unit, population, stop_at, task_seconds, recorded",
-    [("auto", 5000, 2, 1.0, 0), ("segment", 10, 3, 3600.0, 1), ("generation", 5000, 12, 1.0, 0)],
+    "unit, population, stop_at, task_seconds, recorded, inside",
+    [
+        ("auto", 5000, 2, 1.0, 0, "probe_cost"),
+        ("segment", 10, 3, 3600.0, 1, "advance_runs"),
+        ("generation", 5000, 12, 1.0, 0, "evaluate_genomes"),
+    ],
     ids=["while-measuring-cost", "inside-a-segment", "between-chunks"],
 )
 def test_stop_is_honoured_by_inline_work(
@@ -68,36 +83,32 @@ def test_stop_is_honoured_by_inline_work(
     stop_at: int,
     task_seconds: float,
     recorded: int,
+    inside: str,
 ) -> None:
-    mark = tmp_path / "evaluating"
-    monkeypatch.setenv(EVALUATING, str(mark))
     store = open_store(f"sqlite:///{tmp_path / 'runs.db'}")
     job = write_job(
         tmp_path, JOB.format(unit=unit, population=population, task_seconds=task_seconds)
     )
     experiment, _ = submit(store, load_job(job))
     driver = Driver(store, InlineExecutor())
-    stopped_at: list[int] = []
-    done = threading.Event()
+    calls: list[str | None] = []  # per evaluation call, the work function it ran in
+    evaluate_batch = SlowFamily.evaluate_batch
 
-    def watch() -> None:
-        while not done.is_set():
-            if lines(mark) >= stop_at:
-                stopped_at.append(lines(mark))
-                driver.stop()
-                return
-            time.sleep(0.005)
+    def evaluate_and_stop(
+        family: SlowFamily, genomes: Sequence[tuple[int, int]], params: Params
+    ) -> dict[str, np.ndarray]:
+        calls.append(work_unit())
+        if len(calls) == stop_at:
+            driver.stop()
+        metrics: dict[str, np.ndarray] = evaluate_batch(family, genomes, params)
+        return metrics
 
-    watcher = threading.Thread(target=watch, daemon=True)
-    watcher.start()
-    try:
-        summary = driver.work(experiment_id=experiment.id)
-    finally:
-        done.set()
-        watcher.join()
-    assert stopped_at, "the driver finished before it was stopped"
-    # At most the evaluation call in progress when stop() came, and one that had begun.
-    assert lines(mark) <= stopped_at[0] + 2
+    monkeypatch.setattr(SlowFamily, "evaluate_batch", evaluate_and_stop)
+    summary = driver.work(experiment_id=experiment.id)
+    assert len(calls) >= stop_at, "the driver finished before it was stopped"
+    assert calls[stop_at - 1] == inside, calls  # the stop came where the test says
+    # The evaluation call in progress when stop() came was the last one begun.
+    assert len(calls) == stop_at, calls
     assert summary.stopped
     runs = store.runs(experiment.id)
     assert sorted(summary.interrupted) == sorted(r.id for r in runs)

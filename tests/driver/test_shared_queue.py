@@ -2,14 +2,20 @@
 SQLite: one host, the write lock). Runs are spread over the drivers, a run is only ever written
 by the driver holding its lease, a killed driver's runs are taken over at once (same host), a
 hung driver's runs once its lease has expired - and the hung driver, woken up, writes nothing
-more to them. The final database equals an uninterrupted single-driver run."""
+more to them. The final database equals an uninterrupted single-driver run.
+
+Only a hung driver's lease is short, and the tests wait for the database to say it has expired;
+every other driver's lease is far longer than any test, so that a busy machine, which may delay
+a heartbeat by seconds, never takes a run from a driver that is working it. The four-driver
+test works the ``synthetic`` family (its evaluations sleep): its drivers use no CPU, and their
+runs last long enough for every driver to take its share however slowly they start. The
+others work Arrowbot, to compare the take-over of a real family with its undisturbed run."""
 
 from __future__ import annotations
 
 import os
 import signal
 import subprocess
-import time
 from pathlib import Path
 
 import psutil
@@ -22,15 +28,37 @@ from evoplat.store import open_store
 
 from conftest import write_job
 from dbdump import assert_same_results, query, undisturbed
+from waiting import wait_until
 
 pytestmark = [pytest.mark.slow, pytest.mark.crash]
 
+SYNTHETIC_JOB = """
+[experiment]
+name = "queue"
+seed = 21
+replicates = 6
+generations = 150
+
+[family]
+name = "synthetic"
+cost = 0.002  # a run's 151 generations of 10 genomes: 3 s of sleeping
+
+[algorithm]
+name = "stochastic-pareto"
+population = 10
+
+[sweep]
+"family.step" = [0.1, 0.2]
+
+[execution]
+task_seconds = 0.2
+"""
 JOB = """
 [experiment]
 name = "queue"
 seed = 21
 replicates = 6
-generations = 1000
+generations = 300
 
 [family]
 name = "arrowbot"
@@ -44,7 +72,11 @@ population = 30
 "family.p_morphology" = [0.0, 0.2]
 """
 RUNS = 12
-LEASE = 4
+LEASE = 3600
+"""The lease of a driver that is not hung: it never expires during a test."""
+HUNG_LEASE = 10
+"""The lease of the driver that will hang: long enough that it is renewed until the driver is
+stopped however busy the machine is, and waited for (by the database's clock) after that."""
 
 
 def holders(url: str) -> dict[int, str | None]:
@@ -59,59 +91,77 @@ def generations(url: str) -> int:
     return int(query(url, "SELECT count(*) FROM generations")[0][0])
 
 
-def start_driver(evoplat_bin: str, url: str) -> subprocess.Popen[str]:
+def unexpired(url: str, runs: set[int]) -> int:
+    """How many of ``runs`` are held under a lease that has not expired by the Postgres
+    server's clock (the clock leases are judged by)."""
+    ids = ", ".join(str(r) for r in sorted(runs))
+    rows = query(
+        url,
+        "SELECT count(*) FROM runs WHERE status = 'running' AND lease_owner IS NOT NULL "
+        f"AND lease_expires_at >= date_part('epoch', clock_timestamp()) AND id IN ({ids})",
+    )
+    return int(rows[0][0])
+
+
+def start_driver(
+    evoplat_bin: str, url: str, lease: float = LEASE, **env: str
+) -> subprocess.Popen[str]:
+    """``evoplat work`` holding at most 2 runs, under leases of ``lease`` seconds."""
     return subprocess.Popen(
         [
             evoplat_bin, "work", "--db", url, "--inline", "--quiet",
-            "--max-held", "2", "--lease-seconds", str(LEASE),
+            "--max-held", "2", "--lease-seconds", str(lease),
         ],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        env={**os.environ, **env},
     )  # fmt: skip
-
-
-def wait_until(condition, seconds: float = 120) -> None:  # type: ignore[no-untyped-def]
-    deadline = time.monotonic() + seconds
-    while not condition():
-        assert time.monotonic() < deadline, "timed out"
-        time.sleep(0.05)
 
 
 def test_four_drivers_one_killed_one_hung(
     tmp_path: Path, evoplat_bin: str, postgres_url: str
 ) -> None:
-    job = write_job(tmp_path, JOB)
+    job = write_job(tmp_path, SYNTHETIC_JOB)
     reference = undisturbed(tmp_path, job)
     store = open_store(postgres_url)
     submit(store, load_job(job))
     store.close()
 
-    drivers = [start_driver(evoplat_bin, postgres_url) for _ in range(4)]
+    killed = start_driver(evoplat_bin, postgres_url)
+    hung = start_driver(evoplat_bin, postgres_url, lease=HUNG_LEASE)
+    drivers = [killed, hung, *(start_driver(evoplat_bin, postgres_url) for _ in range(2))]
     pids = {str(d.pid) for d in drivers}
 
     def pid_of(owner: str | None) -> str | None:
         return owner.split(":")[1] if owner else None
 
-    killed, hung = drivers[0], drivers[1]
     try:
-        # Every driver takes its share (2 runs each) before anything is disturbed, and early,
-        # so that the others still have work (and so look for runs to claim) well after the
-        # hung driver's lease has expired.
-        wait_until(lambda: {pid_of(o) for o in holders(postgres_url).values()} >= pids)
-        wait_until(lambda: generations(postgres_url) > 200)
+        # Every driver takes its share (2 runs each) before anything is disturbed.
+        wait_until(
+            lambda: {pid_of(o) for o in holders(postgres_url).values()} >= pids,
+            "every driver holding runs",
+            processes=drivers,
+        )
+        wait_until(
+            lambda: generations(postgres_url) > 0, "a generation recorded", processes=drivers
+        )
         killed.send_signal(signal.SIGKILL)
         hung.send_signal(signal.SIGSTOP)
         hung_runs = {r for r, o in holders(postgres_url).items() if pid_of(o) == str(hung.pid)}
         assert hung_runs
-        # The hung driver's runs go to others once its lease has expired; it is alive. The
-        # others take them when they have room (each holds at most 2), which can be after some
-        # of their own runs have finished: on a slow machine minutes later. A run the hung
-        # driver no longer holds has been taken over (and maybe finished and released since):
-        # the stopped driver can neither release nor give a run away.
+        wait_until(
+            lambda: unexpired(postgres_url, hung_runs) == 0, "the hung driver's lease to expire"
+        )
+        # The hung driver's runs go to others now; it is alive. The others take them when they
+        # have room (each holds at most 2), if they are still claiming: one more driver is
+        # started, so that someone is. A run the hung driver no longer holds has been taken
+        # over (and maybe finished and released since): the stopped driver can neither release
+        # nor give a run away.
+        drivers.append(start_driver(evoplat_bin, postgres_url))
         wait_until(
             lambda: all(pid_of(holders(postgres_url)[r]) != str(hung.pid) for r in hung_runs),
-            seconds=900,
+            "the hung driver's runs taken over",
         )
         hung.send_signal(signal.SIGCONT)
         outputs = [d.communicate(timeout=900) for d in drivers]
@@ -137,14 +187,14 @@ def test_four_drivers_one_killed_one_hung(
 
 
 def test_three_drivers_share_a_sqlite_file_on_one_host(tmp_path: Path, evoplat_bin: str) -> None:
-    job = write_job(tmp_path, JOB.replace("generations = 1000", "generations = 300"))
+    job = write_job(tmp_path, JOB)
     reference = undisturbed(tmp_path, job)
     url = f"sqlite:///{tmp_path / 'shared.db'}"
     store = open_store(url)
     submit(store, load_job(job))
     store.close()
     drivers = [start_driver(evoplat_bin, url) for _ in range(3)]
-    wait_until(lambda: generations(url) > 400)
+    wait_until(lambda: generations(url) > 400, "400 generations recorded", processes=drivers)
     drivers[0].send_signal(signal.SIGKILL)
     outputs = [d.communicate(timeout=300) for d in drivers]
     for d, (_out, err) in zip(drivers[1:], outputs[1:], strict=True):
@@ -173,19 +223,17 @@ def test_a_driver_hung_inside_a_write_does_not_block_its_runs(
     store = open_store(postgres_url)
     submit(store, load_job(job))
     store.close()
-    env = {**os.environ, VARIABLE: "record:50:stop"}
-    hung = subprocess.Popen(
-        [
-            evoplat_bin, "work", "--db", postgres_url, "--inline", "--quiet",
-            "--lease-seconds", str(LEASE),
-        ],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
-    )  # fmt: skip
+    hung = start_driver(evoplat_bin, postgres_url, lease=HUNG_LEASE, **{VARIABLE: "record:50:stop"})
     taker = None
     try:
-        wait_until(lambda: psutil.Process(hung.pid).status() == psutil.STATUS_STOPPED)
-        time.sleep(LEASE + 1)  # its lease has expired; it holds no lock (the write and its
-        # COMMIT are one pipeline, and the pipeline was not sent)
+        wait_until(
+            lambda: psutil.Process(hung.pid).status() == psutil.STATUS_STOPPED,
+            "the driver stopped inside its 50th generation's write",
+            processes=[hung],
+        )
+        # Once its lease has expired, nothing keeps the run from another driver: it holds no
+        # lock (the write and its COMMIT are one pipeline, and the pipeline was not sent).
+        wait_until(lambda: unexpired(postgres_url, {1}) == 0, "the hung driver's lease to expire")
         taker = start_driver(evoplat_bin, postgres_url)
         _out, err = taker.communicate(timeout=300)
         assert taker.returncode == 0, err

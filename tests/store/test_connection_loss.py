@@ -1,5 +1,5 @@
 """Postgres sessions that die under a running `evoplat run`: ended just after a generation's
-COMMIT landed, or ended every 30 ms whatever they were doing (submitting, claiming, writing,
+COMMIT landed, or ended again and again whatever they were doing (submitting, claiming, writing,
 reading at the end). Every operation is tried again on a new connection, a write whose commit
 landed counts as written, and the results equal an undisturbed run's, with exit status 0."""
 
@@ -16,7 +16,7 @@ import pytest
 from evoplat._faults import VARIABLE
 from evoplat.store import open_store
 
-from conftest import postgres_base_url, write_job
+from conftest import write_job
 from dbdump import assert_same_results, undisturbed
 
 pytestmark = pytest.mark.slow
@@ -78,44 +78,65 @@ def test_a_session_ended_just_after_its_commit_counts_as_written(
     assert_same_results(ref, postgres_url)
 
 
-class SessionKiller(threading.Thread):
-    """Ends every database session of one process, every 30 ms, from outside (psql-style)."""
+KILLS_PER_STEP = 3
+"""Times the killer ends the process's sessions before it waits for the process to get one
+step further (an operation needs a session that lives to its end, and on a loaded machine an
+operation may take longer than any fixed interval): the run gets through however slow."""
 
-    def __init__(self, pid: int):
+
+class SessionKiller(threading.Thread):
+    """Ends every database session of one process from outside (psql-style), whatever they
+    are doing, every 30 ms - but at most :data:`KILLS_PER_STEP` times in a row before the
+    database shows that the process has done one more thing (created its experiment, claimed
+    or released a run, written a generation, sent a heartbeat)."""
+
+    def __init__(self, pid: int, url: str):
         super().__init__(daemon=True)
-        base = postgres_base_url()
-        assert base is not None
-        self.conninfo = base.replace("postgresql+psycopg://", "postgresql://", 1)
+        self.conninfo = url.replace("postgresql+psycopg://", "postgresql://", 1)
         self.pattern = f"evoplat %:{pid}:%"
         self.ended = 0
         self.done = threading.Event()
 
     def run(self) -> None:
         with psycopg.connect(self.conninfo, autocommit=True) as conn:
+            step = None
+            kills = 0
             while not self.done.wait(0.03):
+                now = conn.execute(
+                    "SELECT (SELECT count(*) FROM experiments), "
+                    "(SELECT count(*) FROM generations), "
+                    "(SELECT md5(coalesce(string_agg(r::text, ',' ORDER BY r.id), '')) "
+                    "FROM runs r)"
+                ).fetchone()
+                if now != step:
+                    step, kills = now, 0
+                if kills >= KILLS_PER_STEP:
+                    continue
                 row = conn.execute(
                     "SELECT count(pg_terminate_backend(pid)) FROM pg_stat_activity "
                     "WHERE application_name LIKE %s",
                     (self.pattern,),
                 ).fetchone()
-                self.ended += int(row[0]) if row else 0
+                ended = int(row[0]) if row else 0
+                if ended:
+                    self.ended += ended
+                    kills += 1
 
 
-def test_sessions_ended_every_30_ms_change_nothing(
+def test_sessions_ended_again_and_again_change_nothing(
     tmp_path: Path, evoplat_bin: str, postgres_url: str
 ) -> None:
     """Submit, claims, generation writes, heartbeats and the final reads all lose their
     connections again and again: the command still does its whole job, and exits 0."""
     job = write_job(tmp_path, JOB)
     ref = undisturbed(tmp_path, job)
-    # The schema first: creating it takes one transaction longer than 30 ms here, which a
-    # session ended every 30 ms can never finish.
+    # The schema first: the killer reads the tables it makes.
     upgrade = subprocess.run(
         [evoplat_bin, "db", "upgrade", "--db", postgres_url], capture_output=True, text=True
     )
     assert upgrade.returncode == 0, upgrade.stderr
     proc = run_job(evoplat_bin, job, postgres_url)
-    killer = SessionKiller(proc.pid)
+    killer = SessionKiller(proc.pid, postgres_url)
     killer.start()
     try:
         out, err = proc.communicate(timeout=900)

@@ -12,8 +12,11 @@ the export's chunk of 20 runs), four readers read it over and over:
 * the analysis functions as a user calls them, with the database URL: every call is its own
   snapshot, so each frame is checked on its own and against the calls made before it.
 
-Once every reader has read the database mid-write a few times, the writer is stopped with
-SIGTERM (as a user stops a driver; its runs become ``interrupted``), and every reader reads
+The writer's family is ``synthetic``: its evaluations sleep, so it keeps writing a generation
+every few tenths of a second however busy the machine is, and it has far more generations than
+it gets through. Once every reader has made its reads, and the database has moved on from what
+each of them last saw (so every one of those reads was made mid-write), the writer is stopped
+with SIGTERM (as a user stops a driver; its runs become ``interrupted``), and every reader reads
 once more. Every read must succeed and be whole: for every generation row seen, the population
 and front members and the best genome exist among the genomes read with it; no genome is seen
 whose generation is not; generations are numbered 0, 1, ... without gaps and the run's
@@ -51,12 +54,15 @@ from evoplat.jobs import load_job
 from evoplat.store import SqlStore, StoreReader, open_store, resolve_url
 
 from conftest import write_job
+from waiting import wait_until
 
 pytestmark = pytest.mark.slow
 
 EXPERIMENT = "readers"
 RUNS = 2 * 11  # more than the export's 20 runs per chunk
-GENERATIONS = 5000  # more than the writer gets through: it is stopped when the readers are done
+GENERATIONS = 100_000
+"""More than the writer gets through (about one generation a second per run: a day): it is
+stopped when the readers are done."""
 
 JOB = f"""
 [experiment]
@@ -68,7 +74,6 @@ generations = {GENERATIONS}
 [family]
 name = "arrowbot"
 segments = 3
-time_span = 100.0  # ten times the default: many generations a second, but not many rows
 
 [algorithm]
 name = "stochastic-pareto"
@@ -78,8 +83,29 @@ population = 10
 "family.p_morphology" = [0.0, 0.2]
 """
 
-WRITE_SECONDS = 40.0  # at most this long (a busy machine); usually the reads are done sooner
-MIN_READS = 3  # each reader must have read the database mid-write at least this often
+WRITER_JOB = f"""
+[experiment]
+name = "{EXPERIMENT}"
+seed = 11
+replicates = 11
+generations = {GENERATIONS}
+
+[family]
+name = "synthetic"
+cost = 0.004  # 40 ms a run's generation, slept: the same pace on a busy machine
+
+[algorithm]
+name = "stochastic-pareto"
+population = 10
+
+[sweep]
+"family.step" = [0.1, 0.2]
+
+[execution]
+task_seconds = 0.2  # segments of a few generations: many writes while the readers read
+"""
+
+MIN_READS = 3  # each reader reads the database mid-write at least this often
 STATUS_ORDER = {"queued": 0, "running": 1, "interrupted": 2, "finished": 3}
 TABLES = ("runs", "generations", "genomes", "population", "fronts", "lineages")
 
@@ -405,25 +431,29 @@ def analysis_url_reader(url: str, **extra: Any) -> Callable[[], Seen]:
 # -- the tests -----------------------------------------------------------------------------------
 
 
-def wait_for_experiment(url: str, writer: subprocess.Popen[bytes], timeout: float = 60) -> None:
-    """Until ``evoplat run`` has created the experiment (before that, reads rightly fail: no
+def experiment_exists(url: str) -> bool:
+    """Whether ``evoplat run`` has created the experiment (before that, reads rightly fail: no
     database, no schema, no experiment)."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        assert writer.poll() is None, "evoplat run ended before the experiment was created"
-        try:
-            store = open_store(url, initialize=False)
-        except EvoplatError:
-            time.sleep(0.02)
-            continue
-        try:
-            store.experiment(EXPERIMENT)
-            return
-        except EvoplatError:
-            time.sleep(0.02)
-        finally:
-            store.close()
-    raise AssertionError("the experiment was not created in time")
+    try:
+        store = open_store(url, initialize=False)
+    except EvoplatError:
+        return False
+    try:
+        store.experiment(EXPERIMENT)
+        return True
+    except EvoplatError:
+        return False
+    finally:
+        store.close()
+
+
+def recorded_generations(url: str) -> dict[int, int]:
+    """Per run, its last recorded generation (-1 for none), as a reader's progress has it."""
+    store = open_store(url, initialize=False)
+    try:
+        return {r.id: -1 if r.generation is None else r.generation for r in store.runs()}
+    finally:
+        store.close()
 
 
 def read_until(reader: Reader, stop: threading.Event, errors: list[str]) -> None:
@@ -437,15 +467,15 @@ def read_until(reader: Reader, stop: threading.Event, errors: list[str]) -> None
 def test_status_export_and_analysis_while_a_run_writes(
     db_url: str, evoplat_bin: str, tmp_path: Path
 ) -> None:
-    job = write_job(tmp_path, JOB)
     log_path = tmp_path / "run.log"
+    job = write_job(tmp_path, WRITER_JOB)
     store = PinnedStore(resolve_url(db_url))
     cli = cli_process(evoplat_bin)
     readers = [
-        Reader("evoplat status --json", status_reader(cli, db_url), reads=4),
-        Reader("evoplat export", export_reader(cli, db_url, tmp_path / "out"), reads=3),
-        Reader("analysis on one pinned snapshot", analysis_pinned_reader(store), reads=6),
-        Reader("analysis by URL", analysis_url_reader(db_url), reads=6),
+        Reader("evoplat status --json", status_reader(cli, db_url), reads=MIN_READS),
+        Reader("evoplat export", export_reader(cli, db_url, tmp_path / "out"), reads=MIN_READS),
+        Reader("analysis on one pinned snapshot", analysis_pinned_reader(store), reads=MIN_READS),
+        Reader("analysis by URL", analysis_url_reader(db_url), reads=MIN_READS),
     ]
     errors: list[str] = []
     stop = threading.Event()
@@ -457,19 +487,35 @@ def test_status_export_and_analysis_while_a_run_writes(
             stderr=subprocess.STDOUT,
         )
     try:
-        wait_for_experiment(db_url, writer)
+        wait_until(
+            lambda: experiment_exists(db_url),
+            "evoplat run to create the experiment",
+            processes=[writer],
+            log=log_path,
+        )
         started = time.monotonic()
         for t in threads:
             t.start()
-        deadline = started + WRITE_SECONDS
-        while any(t.is_alive() for t in threads) and writer.poll() is None and not errors:
-            if time.monotonic() > deadline:
-                break
-            time.sleep(0.1)
-        stop.set()  # the readers finish the read they are in
+        wait_until(
+            lambda: errors or not any(t.is_alive() for t in threads),
+            "every reader's reads while the run writes",
+            processes=[writer],
+            log=log_path,
+        )
+        stop.set()  # after an error: the readers finish the read they are in
         for t in threads:
             t.join(timeout=300)
         writing_seconds = time.monotonic() - started
+        if not errors:
+            # Every read so far saw less than the database will hold when the writer stops.
+            wait_until(
+                lambda: all(
+                    recorded_generations(db_url) != _generations(r.seen[-1]) for r in readers
+                ),
+                "a generation written after every reader's last read",
+                processes=[writer],
+                log=log_path,
+            )
         writer.send_signal(signal.SIGTERM)  # it stops cleanly: its runs become interrupted
         writer.wait(timeout=120)
         # Once more, on the database at rest: every reader must see the same.
@@ -490,8 +536,7 @@ def test_status_export_and_analysis_while_a_run_writes(
         store.close()
     assert not errors, "\n".join(errors)
     output = log_path.read_text(errors="replace")
-    # 143: stopped by SIGTERM, as asked; 0: it finished first (a very fast machine).
-    assert writer.returncode in (0, 143), output
+    assert writer.returncode == 143, output  # stopped by SIGTERM, as asked
     final = readers[0].seen[-1]
     assert all(status >= STATUS_ORDER["interrupted"] for _, status in final.values()), final
     for r in readers:
@@ -502,8 +547,8 @@ def test_status_export_and_analysis_while_a_run_writes(
     )
     recorded = sum(g + 1 for g in _generations(final).values())
     print(f"\n{writing_seconds:.1f} s, {recorded} generations; mid-write reads: {counts}")
-    for r in readers:  # enough reads during the writes for this to mean something
-        assert r.mid_write(final) >= MIN_READS, counts
+    for r in readers:  # every read but the one at rest was made mid-write, and enough of them
+        assert r.mid_write(final) == len(r.seen) - 1 >= MIN_READS, counts
 
 
 @pytest.mark.parametrize("worked", ["first-20", "last-2"])
