@@ -17,9 +17,47 @@ def arrowbot_job(
     population: int,
     sweep: dict[str, list[float]] | None = None,
     task_seconds: float | None = None,
+    unit: str | None = None,
 ) -> str:
     """A job file for Arrowbot (3 segments) under stochastic-pareto: the ``[sweep]`` table
-    when ``sweep`` is given, and ``[execution] task_seconds`` when that is."""
+    when ``sweep`` is given, and ``[execution]`` ``task_seconds`` and ``unit`` when given."""
+    family = 'name = "arrowbot"\nsegments = 3'
+    return _job(name, seed, replicates, generations, family, population, sweep, task_seconds, unit)
+
+
+STEPS = {"family.step": [0.1, 0.2]}
+"""The sweep of the synthetic jobs here: two points."""
+
+
+def synthetic_job(
+    name: str,
+    *,
+    seed: int,
+    replicates: int,
+    generations: int,
+    cost: float,
+    population: int = 10,
+    task_seconds: float | None = None,
+) -> str:
+    """A job file for the synthetic family under stochastic-pareto, the two points of
+    :data:`STEPS`: each genome's evaluation sleeps ``cost`` seconds, so a run takes the same
+    time however busy the machine is, for the tests that must stop, kill or read something
+    while it still runs."""
+    family = f'name = "synthetic"\ncost = {cost}'
+    return _job(name, seed, replicates, generations, family, population, STEPS, task_seconds)
+
+
+def _job(
+    name: str,
+    seed: int,
+    replicates: int,
+    generations: int,
+    family: str,
+    population: int,
+    sweep: dict[str, list[float]] | None,
+    task_seconds: float | None,
+    unit: str | None = None,
+) -> str:
     text = f"""
 [experiment]
 name = "{name}"
@@ -28,8 +66,7 @@ replicates = {replicates}
 generations = {generations}
 
 [family]
-name = "arrowbot"
-segments = 3
+{family}
 
 [algorithm]
 name = "stochastic-pareto"
@@ -37,8 +74,13 @@ population = {population}
 """
     if sweep:
         text += "\n[sweep]\n" + "".join(f'"{key}" = {values}\n' for key, values in sweep.items())
+    execution = []
+    if unit is not None:
+        execution.append(f'unit = "{unit}"')
     if task_seconds is not None:
-        text += f"\n[execution]\ntask_seconds = {task_seconds}\n"
+        execution.append(f"task_seconds = {task_seconds}")
+    if execution:
+        text += "\n[execution]\n" + "".join(f"{line}\n" for line in execution)
     return text
 
 
@@ -63,6 +105,7 @@ def long_job(
     *,
     sweep: bool = True,
     task_seconds: float | None = None,
+    unit: str | None = None,
 ) -> str:
     """An Arrowbot job that keeps its drivers busy for a long time (population 30, hundreds of
     generations), for the tests that kill, stop, cut or skew something while it runs: by
@@ -75,6 +118,7 @@ def long_job(
         population=30,
         sweep=P_MORPHOLOGY if sweep else None,
         task_seconds=task_seconds,
+        unit=unit,
     )
 
 

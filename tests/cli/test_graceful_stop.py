@@ -24,6 +24,7 @@ import pytest
 
 from conftest import write_job
 from dbdump import assert_same_results, recorded, undisturbed
+from sample_jobs import long_job, synthetic_job
 from waiting import wait_until
 
 pytestmark = [pytest.mark.slow]
@@ -31,49 +32,11 @@ pytestmark = [pytest.mark.slow]
 JOBS = {
     # 4 runs of 61 generations, 10 genomes a generation slept for 2 ms each: about 5 s of
     # sleeping inline, 2.5 s on two workers, far longer than the few generations waited for.
-    "synthetic": """
-        [experiment]
-        name = "stop"
-        seed = 8
-        replicates = 2
-        generations = 60
-
-        [family]
-        name = "synthetic"
-        cost = 0.002
-
-        [algorithm]
-        name = "stochastic-pareto"
-        population = 10
-
-        [sweep]
-        "family.step" = [0.1, 0.2]
-
-        [execution]
-        task_seconds = 0.2
-        """,
+    "synthetic": synthetic_job(
+        "stop", seed=8, replicates=2, generations=60, cost=0.002, task_seconds=0.2
+    ),
     # 4 runs of 201 generations of 30 genomes: about 3 s of computing on an idle core here.
-    "arrowbot": """
-        [experiment]
-        name = "stop"
-        seed = 8
-        replicates = 2
-        generations = 200
-
-        [family]
-        name = "arrowbot"
-        segments = 3
-
-        [algorithm]
-        name = "stochastic-pareto"
-        population = 30
-
-        [sweep]
-        "family.p_morphology" = [0.0, 0.2]
-
-        [execution]
-        task_seconds = 0.2
-        """,
+    "arrowbot": long_job("stop", 8, 200, task_seconds=0.2),
 }
 RUNS = 4
 STOP_AFTER = RUNS

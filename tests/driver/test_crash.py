@@ -14,31 +14,12 @@ import pytest
 
 from conftest import write_job
 from dbdump import assert_same_results, undisturbed
+from sample_jobs import long_job
 from waiting import wait_until
 
 pytestmark = [pytest.mark.slow, pytest.mark.crash]
 
-JOB = """
-[experiment]
-name = "crash"
-seed = 5
-replicates = 2
-generations = 600
-
-[family]
-name = "arrowbot"
-segments = 3
-
-[algorithm]
-name = "stochastic-pareto"
-population = 30
-
-[sweep]
-"family.p_morphology" = [0.0, 0.2]
-
-[execution]
-task_seconds = 0.2
-"""
+JOB = long_job("crash", 5, 600, task_seconds=0.2)
 
 # The same in evs-legacy mode: the original server's MT19937 stream and ids.
 LEGACY_JOB = JOB.replace("seed = 5\nreplicates = 2", 'rng = "evs-legacy"\nseeds = [46900213, 5]')

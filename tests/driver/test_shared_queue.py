@@ -28,49 +28,16 @@ from evoplat.store import open_store
 
 from conftest import write_job
 from dbdump import assert_same_results, query, undisturbed
+from sample_jobs import long_job, synthetic_job
 from waiting import wait_until
 
 pytestmark = [pytest.mark.slow, pytest.mark.crash]
 
-SYNTHETIC_JOB = """
-[experiment]
-name = "queue"
-seed = 21
-replicates = 6
-generations = 150
-
-[family]
-name = "synthetic"
-cost = 0.002  # a run's 151 generations of 10 genomes: 3 s of sleeping
-
-[algorithm]
-name = "stochastic-pareto"
-population = 10
-
-[sweep]
-"family.step" = [0.1, 0.2]
-
-[execution]
-task_seconds = 0.2
-"""
-JOB = """
-[experiment]
-name = "queue"
-seed = 21
-replicates = 6
-generations = 300
-
-[family]
-name = "arrowbot"
-segments = 3
-
-[algorithm]
-name = "stochastic-pareto"
-population = 30
-
-[sweep]
-"family.p_morphology" = [0.0, 0.2]
-"""
+# A run's 151 generations of 10 genomes slept for 2 ms each: 3 s of sleeping.
+SYNTHETIC_JOB = synthetic_job(
+    "queue", seed=21, replicates=6, generations=150, cost=0.002, task_seconds=0.2
+)
+JOB = long_job("queue", 21, 300, 6)
 RUNS = 12
 LEASE = 3600
 """The lease of a driver that is not hung: it never expires during a test."""

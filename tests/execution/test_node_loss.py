@@ -15,34 +15,14 @@ from evoplat.store import open_store
 
 from conftest import ROOT, write_job
 from dbdump import assert_same_results, undisturbed
+from sample_jobs import long_job
 from waiting import BACKSTOP
 
 pytestmark = [pytest.mark.slow, pytest.mark.ray, pytest.mark.crash]
 
-JOB = """
-[experiment]
-name = "node-loss"
-seed = 9
-replicates = 3
-generations = 100
-
-[family]
-name = "arrowbot"
-segments = 3
-
-[algorithm]
-name = "stochastic-pareto"
-population = 30
-
-[sweep]
-"family.p_morphology" = [0.0, 0.2]
-
-[execution]
 # Segments of one or two generations of one run whatever the machine's speed: hundreds of
 # tasks, so that a task is running whenever a node is looked for.
-unit = "segment"
-task_seconds = 0.001
-"""
+JOB = long_job("node-loss", 9, 100, 3, unit="segment", task_seconds=0.001)
 
 
 def test_removing_a_node_mid_run_changes_nothing(tmp_path: Path) -> None:

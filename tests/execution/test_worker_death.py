@@ -18,36 +18,16 @@ from evoplat.store import open_store
 from conftest import write_job
 from dbdump import assert_same_results, recorded, undisturbed
 from ray_workers import descendants, hold_a_busy_worker, kill
+from sample_jobs import long_job
 from waiting import BACKSTOP, wait_until
 
 pytestmark = [pytest.mark.slow, pytest.mark.ray, pytest.mark.crash]
 
 RUNS = 4
 GENERATIONS = 100
-JOB = f"""
-[experiment]
-name = "workers-die"
-seed = 3
-replicates = 2
-generations = {GENERATIONS}
-
-[family]
-name = "arrowbot"
-segments = 3
-
-[algorithm]
-name = "stochastic-pareto"
-population = 30
-
-[sweep]
-"family.p_morphology" = [0.0, 0.2]
-
-[execution]
 # Segments of one or two generations of one run whatever the machine's speed: hundreds of
 # tasks, so that whenever the next victim is looked for, tasks remain to be caught.
-unit = "segment"
-task_seconds = 0.001
-"""
+JOB = long_job("workers-die", 3, GENERATIONS, unit="segment", task_seconds=0.001)
 KILLS = 3
 
 

@@ -54,6 +54,7 @@ from evoplat.jobs import load_job
 from evoplat.store import SqlStore, StoreReader, open_store, resolve_url
 
 from conftest import write_job
+from sample_jobs import P_MORPHOLOGY, arrowbot_job, synthetic_job
 from waiting import wait_until
 
 pytestmark = pytest.mark.slow
@@ -64,46 +65,15 @@ GENERATIONS = 100_000
 """More than the writer gets through (about one generation a second per run: a day): it is
 stopped when the readers are done."""
 
-JOB = f"""
-[experiment]
-name = "{EXPERIMENT}"
-seed = 11
-replicates = 11
-generations = {GENERATIONS}
+JOB = arrowbot_job(
+    EXPERIMENT, seed=11, replicates=11, generations=GENERATIONS, population=10, sweep=P_MORPHOLOGY
+)
 
-[family]
-name = "arrowbot"
-segments = 3
-
-[algorithm]
-name = "stochastic-pareto"
-population = 10
-
-[sweep]
-"family.p_morphology" = [0.0, 0.2]
-"""
-
-WRITER_JOB = f"""
-[experiment]
-name = "{EXPERIMENT}"
-seed = 11
-replicates = 11
-generations = {GENERATIONS}
-
-[family]
-name = "synthetic"
-cost = 0.004  # 40 ms a run's generation, slept: the same pace on a busy machine
-
-[algorithm]
-name = "stochastic-pareto"
-population = 10
-
-[sweep]
-"family.step" = [0.1, 0.2]
-
-[execution]
-task_seconds = 0.2  # segments of a few generations: many writes while the readers read
-"""
+# 40 ms a run's generation, slept: the same pace on a busy machine; segments of a few
+# generations: many writes while the readers read.
+WRITER_JOB = synthetic_job(
+    EXPERIMENT, seed=11, replicates=11, generations=GENERATIONS, cost=0.004, task_seconds=0.2
+)
 
 MIN_READS = 3  # each reader reads the database mid-write at least this often
 STATUS_ORDER = {"queued": 0, "running": 1, "interrupted": 2, "finished": 3}
