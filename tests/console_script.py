@@ -10,6 +10,7 @@ import os
 import shutil
 import subprocess
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 from typing import NamedTuple
 
@@ -66,6 +67,19 @@ def evoplat_exe() -> str:
     return exe
 
 
+def evoplat_command(prefix: Sequence[str] = ()) -> list[str]:
+    """The installed console script as a command line, after ``prefix``.
+
+    Run as another user (a ``prefix``, see unprivileged.other_user), the script is handed to
+    this Python, which its first lines allow: the launcher line pip writes for a checkout path
+    with a space is a shell ``exec`` of the interpreter, and the shell may be refused a Python
+    that lives under root's home (a pyenv's), while this Python itself is what other_user()
+    checked that user can run.
+    """
+    exe = evoplat_exe()
+    return [*prefix, sys.executable, exe] if prefix else [exe]
+
+
 def run_all(
     commands: list[list[str]],
     cwd: Path,
@@ -74,13 +88,13 @@ def run_all(
 ) -> list[Outcome]:
     """The installed console script in subprocesses, a few side by side, with ``EVOPLAT_DB``
     unset unless ``env`` sets it; ``prefix`` goes before it (e.g. to run as another user)."""
-    exe = evoplat_exe()
+    command = evoplat_command(prefix)
     environ = {k: v for k, v in os.environ.items() if k != "EVOPLAT_DB"} | (env or {})
     outcomes = []
     for start in range(0, len(commands), PARALLEL):
         procs = [
             subprocess.Popen(
-                [*prefix, exe, *args],
+                [*command, *args],
                 cwd=cwd,
                 env=environ,
                 stdout=subprocess.PIPE,

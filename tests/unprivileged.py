@@ -9,6 +9,7 @@ import shlex
 import shutil
 import subprocess
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 
 import pytest
@@ -32,15 +33,15 @@ def other_user() -> tuple[str, ...]:
     return prefix
 
 
-def launcher(path: Path, program: str, prefix: tuple[str, ...], home: Path) -> Path:
-    """Write an executable script at ``path`` that runs ``program`` with its arguments after
-    ``prefix`` (see :func:`other_user`), from ``home`` and with ``HOME`` there: for helpers
+def launcher(path: Path, command: Sequence[str], home: Path) -> Path:
+    """Write an executable script at ``path`` that runs ``command`` (another user's, see
+    :func:`other_user`) with its arguments, from ``home`` and with ``HOME`` there: for helpers
     that take the program to start, not a command line. ``home`` must be open to that user."""
     path.write_text(
         "#!/bin/sh\n"
         f"cd {shlex.quote(str(home))} || exit 1\n"
         f"export HOME={shlex.quote(str(home))}\n"
-        f'exec {shlex.join([*prefix, program])} "$@"\n'
+        f'exec {shlex.join(command)} "$@"\n'
     )
     path.chmod(0o755)
     return path

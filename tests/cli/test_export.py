@@ -43,8 +43,9 @@ import pytest
 from evoplat.cli import _swap
 
 from conftest import write_job
-from console_script import Outcome, assert_one_error_line, evoplat_exe
+from console_script import Outcome, assert_one_error_line, evoplat_command, evoplat_exe
 from sample_jobs import tiny_job
+from unprivileged import other_user
 
 pytestmark = pytest.mark.slow
 
@@ -99,7 +100,7 @@ def export(
     env: dict[str, str] | None = None,
 ) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [*(user or []), evoplat_exe(), "export", name, "--out", str(out), "--db", db, *extra],
+        [*evoplat_command(user or ()), "export", name, "--out", str(out), "--db", db, *extra],
         capture_output=True, text=True, timeout=300, env=env,
     )  # fmt: skip
 
@@ -355,11 +356,7 @@ def shared(sqlite_db: str, made: dict[str, Path]) -> Iterator[tuple[Path, str, l
     """A folder ``locked`` (mode 555) in a folder that user ``nobody`` can reach, a copy of
     the database that ``nobody`` may read, and the command prefix that runs as ``nobody``
     (none when the tests do not run as root, which the mode stops anyway)."""
-    user: list[str] = []
-    if os.geteuid() == 0:
-        if shutil.which("setpriv") is None:
-            pytest.skip("root ignores a folder's mode, and setpriv is missing to run as nobody")
-        user = ["setpriv", "--reuid=nobody", "--regid=nogroup", "--clear-groups"]
+    user = list(other_user())
     top = Path(tempfile.mkdtemp(prefix="evoplat-export-test-"))
     try:
         top.chmod(0o755)

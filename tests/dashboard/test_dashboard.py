@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 
 from conftest import write_job
+from console_script import evoplat_command
 from dbdump import query
 from served import JOB, Served, serve, stop
 from unprivileged import launcher, other_user
@@ -123,7 +124,7 @@ def test_it_serves_a_database_it_may_not_write(tmp_path: Path, evoplat_bin: str)
         assert tries.returncode == 0 and tries.stdout.split() == ["refused", "refused"], (
             tries.stdout + tries.stderr
         )
-        program = launcher(base / "evoplat-as-reader", evoplat_bin, prefix, home)
+        program = launcher(base / "evoplat-as-reader", evoplat_command(prefix), home)
         served = serve(str(program), "--db", str(db))
         try:
             (listed,) = served.json("/api/experiments")  # type: ignore[misc]
