@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ast
 import importlib
 import pkgutil
 import subprocess
@@ -184,3 +185,30 @@ def test_the_runtime_lock_pins_what_running_needs_as_the_full_lock_does() -> Non
     pinned = {module._key(line.split("==")[0]) for line in run}
     assert pinned == module.runtime_closure()
     assert not pinned & {"pytest", "mypy", "ruff", "playwright", "hypothesis"}
+
+
+def test_test_modules_import_no_test_module_and_local_helpers_are_known_to_ruff() -> None:
+    """What tests share lives in helper modules (tests/*.py without the test_ prefix), never
+    in another test module: importing one runs its module-level code and fixtures twice. Each
+    helper is a local folder module for ruff's import order, so a new one is not forgotten."""
+    tests = ROOT / "tests"
+    helpers = {p.stem for p in tests.glob("*.py") if not p.name.startswith("test_")}
+    helpers |= {p.stem for p in tests.glob("*/*.py") if not p.name.startswith("test_")}
+    offenders = []
+    for path in sorted(tests.rglob("test_*.py")):
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        for node in ast.walk(tree):
+            names = (
+                [alias.name for alias in node.names]
+                if isinstance(node, ast.Import)
+                else [node.module or ""]
+                if isinstance(node, ast.ImportFrom)
+                else []
+            )
+            offenders += [
+                f"{path.relative_to(ROOT)} imports {n}" for n in names if n.startswith("test_")
+            ]
+    assert offenders == []
+    config = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    known = set(config["tool"]["ruff"]["lint"]["isort"]["known-local-folder"])
+    assert helpers - {"__init__"} <= known, sorted(helpers - known)
