@@ -182,10 +182,15 @@ class Cluster:
 
     # -- what tests do ----------------------------------------------------------------------
 
-    def work(self, name: str, *options: str) -> subprocess.Popen[str]:
-        """Start compose's driver command (its second step) on host ``name``, with ``options``."""
+    def work(
+        self, name: str, *options: str, env: dict[str, str] | None = None
+    ) -> subprocess.Popen[str]:
+        """Start compose's driver command (its second step) on host ``name``, with ``options``
+        (and compose's environment with ``env`` added)."""
         _, work = shell_steps(service_command("driver"))
-        return self[name].popen([*work, *options], log=self.log(f"work-{name}"), env=self.env)
+        return self[name].popen(
+            [*work, *options], log=self.log(f"work-{name}"), env={**self.env, **(env or {})}
+        )
 
     def evoplat(self, *args: str, host: str = "driver1") -> subprocess.CompletedProcess[str]:
         """Run ``evoplat ARGS`` on a host, with compose's environment."""

@@ -7,12 +7,18 @@ restarts mid-run."""
 
 from __future__ import annotations
 
+import contextlib
+import os
 import secrets
+import signal
 import subprocess
 import time
 from pathlib import Path
 
+import psutil
 import pytest
+
+from evoplat._faults import VARIABLE
 
 from cluster_commands import service_command, shell_steps
 from namespace_cluster import (  # noqa: F401
@@ -190,13 +196,26 @@ def test_a_driver_cut_off_from_the_database_past_its_lease_loses_its_runs_and_no
     job_file = job(shared, "cutoff", seed=32, generations=400)
     expected = reference(evoplat_bin, job_file)
     cluster.evoplat("submit", str(job_file))
-    first = cluster.work("driver1", "--max-held", str(RUNS), "--lease-seconds", LEASE)
-    cluster.wait("driver1 to hold every run", lambda: len(held_by(cluster, "cutoff")) == RUNS,
-                 processes=[first])  # fmt: skip
-    cluster.wait("generations recorded", lambda: recorded(cluster, "cutoff") >= RUNS * 5,
-                 processes=[first])  # fmt: skip
+    # driver1 stops itself (SIGSTOP) inside its write of the 21st generation, before its
+    # COMMIT: 20 are recorded, no run can have ended (each has 401), and the cut comes while
+    # it is stopped, so every run is still running when it is cut off, however fast it is.
+    stop_at = RUNS * 5 + 1
+    first = cluster.work(
+        "driver1", "--max-held", str(RUNS), "--lease-seconds", LEASE,
+        env={VARIABLE: f"record:{stop_at}:stop"},
+    )  # fmt: skip
+    cluster.wait(
+        "driver1 to stop in a generation's write",
+        lambda: stopped_driver(cluster, "driver1") is not None,
+        processes=[first],
+    )
+    stopped = stopped_driver(cluster, "driver1")
+    assert stopped is not None
+    assert len(held_by(cluster, "cutoff")) == RUNS
+    assert recorded(cluster, "cutoff") == stop_at - 1
     postgres = cluster["postgres"].address
     cluster["driver1"].run(["ip", "route", "add", "blackhole", f"{postgres}/32"])
+    os.kill(stopped, signal.SIGCONT)
     try:
         cluster.wait(
             "driver1's leases to expire",
@@ -306,6 +325,16 @@ def failures(cluster: Cluster, experiment: str) -> int:
         f"JOIN experiments e ON e.id = r.experiment_id WHERE e.name = '{experiment}'"
     )
     return int(rows[0][0])  # type: ignore[call-overload]
+
+
+def stopped_driver(cluster: Cluster, name: str) -> int | None:
+    """The pid of host ``name``'s ``evoplat work`` if it is stopped (SIGSTOP), else None."""
+    for pid in cluster[name].pids():
+        with contextlib.suppress(psutil.Error):
+            process = psutil.Process(pid)
+            if "work" in process.cmdline() and process.status() == psutil.STATUS_STOPPED:
+                return pid
+    return None
 
 
 def evaluating(cluster: Cluster, name: str) -> bool:
