@@ -251,8 +251,11 @@ class Network:
         self.processes: list[subprocess.Popen[str]] = []
         self.logs: dict[int, tuple[str, Path]] = {}  # pid of a popen: (what it is, its log)
         self.hosts: dict[str, Host] = {}
-        self._folder = Path(tempfile.mkdtemp(prefix="evoplat-hosts-", dir="/var/tmp"))
-        (self._folder / f"owner-{os.getpid()}").touch()
+        # The owner's pid is in the name from the start, so another test run's clean-up never
+        # takes a folder being made for a live network.
+        self._folder = Path(
+            tempfile.mkdtemp(prefix=f"evoplat-hosts-{os.getpid()}-", dir="/var/tmp")
+        )
         self._names = list(names)
 
     @property
@@ -343,9 +346,8 @@ def remove_leftovers() -> None:
                 os.kill(int(pid), signal.SIGKILL)
         subprocess.run(["ip", "netns", "delete", name], capture_output=True, check=False)
     for folder in Path("/var/tmp").glob("evoplat-hosts-*"):
-        if not any(True for _ in folder.glob("owner-*")) or not psutil.pid_exists(
-            int(next(folder.glob("owner-*")).name.removeprefix("owner-"))
-        ):
+        owner = re.fullmatch(r"evoplat-hosts-(\d+)-.+", folder.name)
+        if owner is None or not psutil.pid_exists(int(owner.group(1))):
             shutil.rmtree(folder, ignore_errors=True)
 
 
