@@ -223,12 +223,11 @@ def test_a_driver_cut_off_from_the_database_past_its_lease_loses_its_runs_and_no
             processes=[first],
         )
         second = cluster.work("driver2", "--max-held", str(RUNS), "--lease-seconds", LEASE)
+        # Held by driver2, or already finished: by driver2, as driver1 cannot commit while it
+        # is cut off (driver2 may finish them all between two looks on a fast machine).
         cluster.wait(
             "driver2 to take the runs",
-            lambda: (
-                set(held_by(cluster, "cutoff", host="driver2").values()) == {"driver2"}
-                and len(held_by(cluster, "cutoff", host="driver2")) == RUNS
-            ),
+            lambda: taken_by(cluster, "cutoff", "driver2") == RUNS,
             processes=[first, second],
         )
     finally:
@@ -307,6 +306,18 @@ def held_by(cluster: Cluster, experiment: str, host: str = "driver2") -> dict[in
         host=host,
     )
     return {int(run): str(owner).split(":", 1)[0] for run, owner in rows if owner}  # type: ignore[call-overload]
+
+
+def taken_by(cluster: Cluster, experiment: str, driver: str) -> int:
+    """How many runs of ``experiment`` are finished or held by the driver on host ``driver``
+    (asked from that host)."""
+    rows = cluster.query(
+        "SELECT count(*) FROM runs r JOIN experiments e ON e.id = r.experiment_id "
+        f"WHERE e.name = '{experiment}' AND (r.status = 'finished' OR "
+        f"(r.status = 'running' AND r.lease_owner LIKE '{driver}:%'))",
+        host=driver,
+    )
+    return int(rows[0][0])  # type: ignore[call-overload]
 
 
 def expired_leases(cluster: Cluster, experiment: str) -> int:
