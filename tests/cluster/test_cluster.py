@@ -80,14 +80,18 @@ def finished(cluster: Cluster, drivers: list[subprocess.Popen[str]], seconds: fl
         assert proc.returncode == 0, f"{name} exited {proc.returncode}:\n{said(cluster, name)}"
 
 
-def two_drivers_holding_runs(cluster: Cluster, experiment: str) -> list[subprocess.Popen[str]]:
-    """driver1 and driver2 working ``experiment`` (at most 2 runs each), both holding runs.
+def two_drivers_holding_runs(
+    cluster: Cluster, experiment: str, env: dict[str, str] | None = None
+) -> list[subprocess.Popen[str]]:
+    """driver1 and driver2 working ``experiment`` (at most 2 runs each, with ``env`` added to
+    their environment), both holding runs.
     Without a gate, whichever attaches first could finish its runs and take the others
     before the other attached. So they start while no generation can be written: neither can
     end a run, each takes a share, and the writes go on once both hold runs."""
     with cluster.generation_writes_held():
         drivers = [
-            cluster.work(name, "--max-held", "2", "--lease-seconds", HELD_LEASE) for name in DRIVERS
+            cluster.work(name, "--max-held", "2", "--lease-seconds", HELD_LEASE, env=env)
+            for name in DRIVERS
         ]
         cluster.wait(
             "both drivers to hold runs",
@@ -247,25 +251,40 @@ def test_the_database_restarting_mid_run_is_waited_for(
     job_file = job(shared, "restart", seed=33)
     expected = reference(evoplat_bin, job_file)
     cluster.evoplat("submit", str(job_file))
-    drivers = two_drivers_holding_runs(cluster, "restart")  # both must be writing
-    cluster.wait("generations recorded", lambda: recorded(cluster, "restart") >= RUNS * 5,
-                 processes=drivers)  # fmt: skip
+    # Each driver stops itself (SIGSTOP) inside its write of its 11th generation, before its
+    # COMMIT: it holds at most 2 runs of 301 generations, so neither can have ended a run,
+    # and the server stops while both are in the middle of a write, however fast they are.
+    stop_at = 2 * 5 + 1
+    drivers = two_drivers_holding_runs(cluster, "restart", env={VARIABLE: f"record:{stop_at}:stop"})
+    cluster.wait(
+        "both drivers to stop in a generation's write",
+        lambda: all(stopped_driver(cluster, name) is not None for name in DRIVERS),
+        processes=drivers,
+    )
+    stopped = [stopped_driver(cluster, name) for name in DRIVERS]
     before = recorded(cluster, "restart")
+    assert before == 2 * (stop_at - 1), before
     cluster.stop_postgres()
     try:
+        for pid in stopped:
+            assert pid is not None
+            os.kill(pid, signal.SIGCONT)
         cluster.wait(
-            "a driver to notice the database is gone",
-            lambda: any("trying again" in cluster.log(f"work-{n}").read_text()
-                        or "heartbeat failed" in cluster.log(f"work-{n}").read_text()
-                        for n in DRIVERS),
+            "both drivers to notice the database is gone",
+            lambda: all(noticed_database_gone(cluster, name) for name in DRIVERS),
             processes=drivers,
-        )  # fmt: skip
+        )
     finally:
         cluster.start_postgres()
     assert all(d.poll() is None for d in drivers), "a driver gave up while the database restarted"
     finished(cluster, drivers)
     assert recorded(cluster, "restart") > before
     cluster.same_results(expected, "restart")
+
+
+def noticed_database_gone(cluster: Cluster, driver: str) -> bool:
+    said = cluster.log(f"work-{driver}").read_text()
+    return "trying again" in said or "heartbeat failed" in said
 
 
 def test_a_worker_host_cut_off_mid_run_changes_nothing_but_is_recorded(

@@ -108,9 +108,12 @@ def test_sigkill_then_resume_equals_the_uninterrupted_run(
             stdout=subprocess.DEVNULL,
             stderr=err,
         )  # fmt: skip
+    # The wait ends at once if the driver exits; its backstop is the resume's, against a hang
+    # only: with the cores busy, 90% of this job has taken longer than the default 300 s.
     wait_until(
         lambda: recorded(db) >= fraction * TOTAL,
         f"{fraction:.0%} of the generations recorded",
+        1800,
         processes=[proc],
         log=log,
         interval=0.02,
