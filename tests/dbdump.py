@@ -173,3 +173,15 @@ def query(url: str, sql: str) -> list[tuple[Any, ...]]:
             return [tuple(row) for row in conn.execute(sa.text(sql))]
     finally:
         engine.dispose()
+
+
+def execute(url: str, *statements: str) -> None:
+    """Run SQL ``statements`` in one transaction on the database at ``url`` (tests only: to
+    make the rows or the damage a test needs)."""
+    engine = sa.create_engine(url)
+    try:
+        with engine.begin() as conn:
+            for statement in statements:
+                conn.execute(sa.text(statement))
+    finally:
+        engine.dispose()

@@ -97,6 +97,23 @@ def tiny_job(
 TINY_JOB = tiny_job()
 
 
+def assembly_job(name: str, generations: int, population: int = 4) -> str:
+    """A tiny assembly job (age-pareto, seed 5), for the tests that replay its genomes."""
+    return f"""
+[experiment]
+name = "{name}"
+seed = 5
+generations = {generations}
+
+[family]
+name = "assembly"
+
+[algorithm]
+name = "age-pareto"
+population = {population}
+"""
+
+
 def long_job(
     name: str,
     seed: int,

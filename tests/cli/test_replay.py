@@ -16,20 +16,9 @@ from evoplat.store import open_store
 
 from conftest import write_job
 from console_script import assert_one_error_line, cli
+from sample_jobs import assembly_job
 
-ASSEMBLY_JOB = """
-[experiment]
-name = "tiny-assembly"
-seed = 5
-generations = 2
-
-[family]
-name = "assembly"
-
-[algorithm]
-name = "age-pareto"
-population = 4
-"""
+ASSEMBLY_JOB = assembly_job("tiny-assembly", generations=2)
 
 SCAFFOLDING_JOB = """
 [experiment]

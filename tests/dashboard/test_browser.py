@@ -11,7 +11,6 @@ the test's temporary folder.
 from __future__ import annotations
 
 import os
-import shutil
 import subprocess
 from collections.abc import Iterator
 from pathlib import Path
@@ -19,16 +18,13 @@ from typing import Any
 
 import pytest
 
+from chromium import WAIT_MS, launched_chromium
 from conftest import write_job
 from served import JOB, serve, stop
 from waiting import BACKSTOP, log_tail
 
 pytestmark = pytest.mark.slow
 
-CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
-WAIT_MS = BACKSTOP * 1000
-"""Playwright's timeout for every wait, launch and navigation (milliseconds): a backstop for a
-hang, not a pace the page must keep."""
 
 # Every plotly figure on the page, with how many traces and points it drew (_fullData: the
 # traces as plotly.js decoded them; numpy arrays arrive base64-encoded in `data`).
@@ -50,15 +46,8 @@ def shots(tmp_path: Path) -> Path:
 
 @pytest.fixture(scope="module")
 def browser() -> Iterator[Any]:
-    from playwright.sync_api import sync_playwright
-
-    assert Path(CHROMIUM).exists(), "make test installs Debian's chromium"
-    with sync_playwright() as p:
-        launched = p.chromium.launch(
-            executable_path=CHROMIUM, args=["--no-sandbox", "--disable-gpu"], timeout=WAIT_MS
-        )
+    with launched_chromium() as launched:
         yield launched
-        launched.close()
 
 
 def watched(browser: Any) -> tuple[Any, list[str]]:

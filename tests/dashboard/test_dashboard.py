@@ -18,6 +18,7 @@ import pytest
 from conftest import write_job
 from console_script import evoplat_command
 from dbdump import query
+from sample_jobs import assembly_job
 from served import JOB, Served, serve, stop
 from unprivileged import launcher, other_user
 
@@ -267,19 +268,7 @@ def test_the_token_is_taken_from_query_cookie_or_header() -> None:
     assert ask(headers=[(b"authorization", b"Bearer s3cret-token")])[0]["status"] == 200
 
 
-ASSEMBLY_JOB = """
-[experiment]
-name = "tiny-assembly"
-seed = 5
-generations = 1
-
-[family]
-name = "assembly"
-
-[algorithm]
-name = "age-pareto"
-population = 4
-"""
+ASSEMBLY_JOB = assembly_job("tiny-assembly", generations=1)
 
 
 @pytest.mark.slow
