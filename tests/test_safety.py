@@ -20,6 +20,7 @@ import json
 import logging
 import os
 import pickle
+import shlex
 import shutil
 import subprocess
 import sys
@@ -579,6 +580,18 @@ ALLOWED: dict[tuple[str, str, str, str], str] = {
         "table",
     ): 'table names from the module constant TABLES = ("genomes", "generations")',
     (
+        "migrations/versions/0004_bigint_ids.py",
+        "_change",
+        "identifier",
+        "table",
+    ): "table names: the keys of the module constant COLUMNS",
+    (
+        "migrations/versions/0004_bigint_ids.py",
+        "_change",
+        "identifier",
+        "column",
+    ): "column names: the values of the module constant COLUMNS, or of SEQUENCES",
+    (
         "platform/evoplat/store/_generation_write.py",
         "GenerationWriter._insert_many",
         "identifier",
@@ -586,6 +599,18 @@ ALLOWED: dict[tuple[str, str, str, str], str] = {
     ): 'the "INSERT INTO table (columns)" half of a constant statement of _hot_sql, chosen by '
     "table name, before its repeated placeholder group",
     # -- SQL text that is not a constant ----------------------------------------------------
+    (
+        "migrations/versions/0004_bigint_ids.py",
+        "_change",
+        "runtime",
+        "call COLUMNS.items()",
+    ): "the (table, id columns) pairs of the module constant COLUMNS",
+    (
+        "migrations/versions/0004_bigint_ids.py",
+        "_change",
+        "runtime",
+        "parameter to",
+    ): 'a column type, the constant "bigint" from upgrade() or "integer" from downgrade()',
     (
         "migrations/versions/0002_sqlite_rowid_tables.py",
         "_rebuild",
@@ -931,7 +956,10 @@ def test_the_commands_run_prints_are_safe_to_paste(
         _, stderr = paste.communicate(timeout=300)
         assert paste.returncode == 0, (command, stderr)
     assert not list(folder.rglob("PWNED")) and not list(tmp_path.glob("PWNED"))
-    assert list((folder / "results" / name).iterdir()), "the export is where it said"
+    export = shlex.split(next(command for command in pasted if " export " in command))
+    out = folder / export[export.index("--out") + 1]
+    assert out.parent == folder / "results", "the export is one folder inside results/"
+    assert list(out.iterdir()), "the export is where it said"
     assert len(list(folder.glob("report-*.html"))) == 1, "and so is the report"
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import json
 import logging
@@ -12,7 +13,8 @@ import sys
 from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any, ParamSpec, TypeVar
+from secrets import token_hex
+from typing import IO, TYPE_CHECKING, Annotated, Any, ParamSpec, TypeVar
 
 import typer
 from rich.console import Console
@@ -268,17 +270,66 @@ def progress_seconds(default: float, console: Console | None = None) -> float:
     return default
 
 
-def write_atomically(path: Path, text: str) -> None:
-    """Write ``text`` to a temporary file beside ``path`` and rename it into place, so that a
-    failed or interrupted command never leaves a partial page."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+def new_file(folder: Path, name: str, mode: int = 0o666) -> tuple[int, Path]:
+    """A new empty file in ``folder``, open for writing, named ``.NAME.RANDOM.tmp``: its
+    descriptor and path.
+
+    It is created exclusively (``O_CREAT | O_EXCL | O_NOFOLLOW``) under a random name, so it is
+    never a file or a symbolic link that someone who may write in ``folder`` planted there:
+    writing it cannot write anywhere else. Its permissions are ``mode`` less the umask, as
+    for a file made by ``open``.
+    """
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC
+    stem = os.fsdecode(os.fsencode(name)[:_TEMP_STEM])  # with the rest, at most 255 bytes
+    while True:
+        path = folder / f".{stem}.{token_hex(8)}.tmp"
+        try:
+            return os.open(path, flags, mode), path
+        except FileExistsError:
+            continue
+
+
+_TEMP_STEM = 200
+"""Bytes of the final name kept in a temporary file's name (a name has at most 255)."""
+
+
+@contextmanager
+def replacing(path: Path, *, binary: bool = False) -> Iterator[IO[Any]]:
+    """A new file (see :func:`new_file`) beside ``path`` to write into, in text (UTF-8, lines
+    as written) or ``binary``; renamed over ``path`` when the block ends, removed if it fails.
+    A file at ``path`` is replaced whole or not at all; a symbolic link at ``path`` is
+    replaced, its target left alone."""
+    fd, tmp = new_file(path.parent, path.name)
     try:
-        with open(tmp, "w", encoding="utf-8") as handle:  # the umask's permissions
-            handle.write(text)
+        handle: IO[Any] = (
+            os.fdopen(fd, "wb") if binary else os.fdopen(fd, "w", encoding="utf-8", newline="")
+        )
+        with handle:
+            yield handle
         os.replace(tmp, path)
     except BaseException:
-        tmp.unlink(missing_ok=True)
+        with contextlib.suppress(OSError):
+            tmp.unlink(missing_ok=True)
         raise
+
+
+def write_atomically(path: Path, text: str) -> None:
+    """Write ``text`` to a new file beside ``path`` and rename it into place, so that a
+    failed or interrupted command never leaves a partial page (see :func:`replacing`).
+
+    Raises:
+        typer.Exit: the file cannot be written (a full disk, a folder this user may not write
+            in): one line, exit status 1, as for any write that fails; nothing is left behind
+            and a file at ``path`` is unchanged.
+    """
+    existed = os.path.lexists(path)
+    try:
+        with replacing(path) as handle:
+            handle.write(text)
+    except OSError as exc:
+        reason = os.strerror(exc.errno) if exc.errno else one_line(str(exc)) or type(exc).__name__
+        kept = "the file that was there is unchanged" if existed else "nothing was left there"
+        raise fail(f"--out {path}: cannot write it ({reason}); {kept}", 1) from None
 
 
 def check_out_file(path: Path, example: str) -> None:

@@ -19,6 +19,7 @@ import json
 import os
 import re
 import shutil
+import stat
 import time
 from collections.abc import Callable, Iterator, Sequence
 from datetime import UTC, datetime, timedelta
@@ -35,10 +36,12 @@ from evoplat.cli._common import (
     cli_errors,
     err,
     fail,
+    new_file,
     one_line,
     open_db,
     out,
     progress_seconds,
+    replacing,
 )
 from evoplat.errors import CorruptRecordError, GenomeFormatError, InputError
 
@@ -51,7 +54,11 @@ if TYPE_CHECKING:
 
 TABLES = ("runs", "generations", "genomes", "population", "fronts", "lineages")
 _RUNS_PER_CHUNK = 20
-_EXPORT_FILE = re.compile(rf"^({'|'.join(TABLES)})\.(parquet|csv)(\.part\d+)?$")
+_EXPORT_FILE = re.compile(
+    rf"^(\.)?({'|'.join(TABLES)})\.(parquet|csv)(\.part\d+)?(?(1)\.[0-9a-f]+\.tmp)$"
+)
+"""The files an export writes: its tables, and while it writes them, their parts and new files
+(``.genomes.csv.part0.RANDOM.tmp``, see :func:`evoplat.cli._common.new_file`)."""
 
 _TIMESTAMPS = {"runs": ("started_at", "finished_at")}
 """Columns that hold times (seconds since the epoch in the store), per table."""
@@ -262,6 +269,10 @@ def _write_export(
             raise
         raise _cannot_create(out_dir, target, target, exc) from None
     try:
+        # Only this user may add files while they are written, whatever the mode of --out
+        # (which the folder gets when it is switched into place).
+        mode = stat.S_IMODE(new.stat().st_mode)
+        new.chmod(0o700)
         counts = {}
         with store.snapshot() as reader, progress:
             runs = selected_runs(reader, experiment, None)
@@ -278,6 +289,7 @@ def _write_export(
                     _raise_corrupt_genome(reader, runs, store.url, exc)
                 progress.finish()
                 crash_point("export-table")
+        new.chmod(mode)
         _swap.sync_folder(new)
         earlier = _swap.switch(new, target)
     except BaseException:
@@ -503,15 +515,17 @@ def _write_table(
     try:
         for i, frame in enumerate(_frames(reader, table, runs, advance)):
             frame = _with_times(frame, table, fmt)
-            part = path.with_name(f"{path.name}.part{i}")
+            fd, part = new_file(path.parent, f"{path.name}.part{i}")
+            parts.append((part, [str(c) for c in frame.columns], len(frame)))
             if fmt is Format.csv:
-                frame.to_csv(part, index=False)
+                with os.fdopen(fd, "w", encoding="utf-8", newline="") as text:
+                    frame.to_csv(text, index=False)
             else:
                 import pyarrow as pa
                 import pyarrow.parquet as pq
 
-                pq.write_table(pa.Table.from_pandas(frame, preserve_index=False), part)
-            parts.append((part, [str(c) for c in frame.columns], len(frame)))
+                with os.fdopen(fd, "wb") as data:
+                    pq.write_table(pa.Table.from_pandas(frame, preserve_index=False), data)
         if len(parts) == 1:
             parts[0][0].replace(path)
         elif fmt is Format.csv:
@@ -530,7 +544,7 @@ def _join_csv(parts: list[tuple[Path, list[str], int]], path: Path) -> None:
     import pandas as pd
 
     columns = list(dict.fromkeys(c for _, cols, _ in parts for c in cols))
-    with path.open("w", encoding="utf-8", newline="") as out_file:
+    with replacing(path) as out_file:
         pd.DataFrame(columns=columns).to_csv(out_file, index=False)
         for part, cols, rows in parts:
             if rows == 0:
@@ -553,7 +567,7 @@ def _join_parquet(parts: list[Path], path: Path) -> None:
     schema = pa.unify_schemas(
         [pq.read_schema(part).remove_metadata() for part in parts], promote_options="permissive"
     )
-    with pq.ParquetWriter(path, schema) as writer:
+    with replacing(path, binary=True) as handle, pq.ParquetWriter(handle, schema) as writer:
         for part in parts:
             data = pq.read_table(part).replace_schema_metadata(None)
             for name in schema.names:

@@ -10,6 +10,7 @@ capitals that says what to give; :func:`plain_message` rewords the validation me
 
 from __future__ import annotations
 
+import math
 import re
 from collections.abc import Sequence
 from typing import Any
@@ -134,17 +135,35 @@ _REWORDINGS: Sequence[tuple[re.Pattern[str], str]] = [
 ]
 
 
+_OUT_OF_RANGE = re.compile(r"(?:^|: )must be (?:at least|at most|more than|less than) \S+$")
+
+
 def plain_message(message: str, value: str | None = None) -> str:
     """click's and typer's usage error in evoplat's words (see the module docstring); with
-    the ``value`` that was given, if known, after the parameter's name."""
+    the ``value`` that was given, if known, after the parameter's name.
+
+    A bounded number given as ``nan``, ``inf`` or ``-inf`` (which typer reads as floats, and
+    then finds out of range, as it does ``nan`` whatever the bounds) must be a finite number.
+    """
     text = message.rstrip(".")
     for pattern, replacement in _REWORDINGS:
         text = pattern.sub(replacement, text)
+    if value is not None and _OUT_OF_RANGE.search(text) and not _finite(value):
+        name, sep, _ = text.partition(": ")
+        text = f"{name}: must be a finite number" if sep else "must be a finite number"
     if value is not None:
         name, sep, rest = text.partition(": ")
         if sep and name.startswith("-") and " " not in name and repr(value) not in rest:
             text = f"{name} {value!r}: {rest}"
     return text
+
+
+def _finite(value: str) -> bool:
+    """Whether ``value`` is a finite number, or no number at all."""
+    try:
+        return math.isfinite(float(value))
+    except ValueError:
+        return True
 
 
 def given_value(args: Sequence[str], opts: Sequence[str]) -> str | None:

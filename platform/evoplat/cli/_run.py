@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import signal
 from collections import Counter
 from dataclasses import dataclass
@@ -209,7 +210,7 @@ def _report(
         out.print(f"  evoplat show {first[0].id}{hint}", markup=False)
     name = experiment.name
     out.print(
-        f"  evoplat export {shell_quote(name)} --out {shell_quote('results/' + name)}{hint}",
+        f"  evoplat export {shell_quote(name)} --out {shell_quote(export_folder(name))}{hint}",
         markup=False,
     )
     page = default_report_name(name)
@@ -227,6 +228,15 @@ def _report(
         f"print(ea.grid_summary(g, r, metrics=[{json.dumps(metric)}]).to_string())"
     )
     out.print(f"  python -c {shell_quote(code)}", markup=False)
+
+
+def export_folder(name: str) -> str:
+    """``results/NAME``, where ``evoplat run`` suggests exporting experiment ``name``: the name
+    made one safe folder name (any character but ``A-Za-z0-9._-`` becomes ``-``, leading dots
+    and dashes are dropped), so that a name holding ``/`` or ``..`` never points outside
+    ``results/``."""
+    safe = re.sub(r"[^A-Za-z0-9._-]", "-", name).lstrip(".-")
+    return f"results/{safe or 'experiment'}"
 
 
 @cli_errors
