@@ -38,6 +38,7 @@ from rich.progress import (
 )
 from rich.text import Text
 
+from evoplat._names import visible
 from evoplat.cli._common import err, progress_seconds
 
 if TYPE_CHECKING:
@@ -177,7 +178,9 @@ class DriverProgress:
         self._bars: Progress | None = None
         if enabled and self._terminal:
             self._bars = Progress(
-                TextColumn("{task.description}"),
+                # A name or a grid point's value may hold [...]: text, never markup (rich
+                # would stop the driver on "[/]" and draw "[link=...]" as a link).
+                TextColumn("{task.description}", markup=False),
                 BarColumn(),
                 MofNCompleteColumn(),
                 TextColumn("generations"),
@@ -235,7 +238,7 @@ class DriverProgress:
                     exp = _Experiment(run.experiment, metric, goal, now)
                     self._experiments[run.experiment] = exp
                     if self._bars is not None:
-                        exp.task = self._bars.add_task(run.experiment, total=0, left="")
+                        exp.task = self._bars.add_task(visible(run.experiment), total=0, left="")
                 old = exp.runs.get(run.id)
                 if old is not None and old.measured:
                     kept = exp.retired.setdefault(old.point, [0.0, 0])
@@ -501,7 +504,7 @@ def _number(value: float) -> str:
 
 
 def _join(name: str, parts: list[str]) -> str:
-    return f"{name}: " + ", ".join(p for p in parts if p)
+    return visible(f"{name}: " + ", ".join(p for p in parts if p))
 
 
 def _point_text(point: dict[str, Any]) -> str:

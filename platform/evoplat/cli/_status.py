@@ -11,7 +11,9 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 from rich.table import Table
+from rich.text import Text
 
+from evoplat._names import visible
 from evoplat.cli._common import (
     DbOption,
     JsonOption,
@@ -153,6 +155,16 @@ def _counts(statuses: Iterable[str]) -> str:
     return by_status(Counter(statuses))
 
 
+def _text(value: str) -> Text:
+    """A cell as text, never markup: a name or a parameter's value may hold ``[...]``, which
+    rich would read as a style or a link (``[/]`` alone stops the table with an error)."""
+    return Text(visible(value))
+
+
+def _title(exp: ExperimentRecord) -> Text:
+    return Text(visible(f"{exp.name} (experiment {exp.id})"), style="table.title")
+
+
 def _point_text(point: dict[str, Any]) -> str:
     return ", ".join(f"{k.split('.')[-1]}={v}" for k, v in point.items()) or "-"
 
@@ -162,25 +174,30 @@ def _value_text(metric: str, value: float | None) -> str:
 
 
 def _run_table(exp: ExperimentRecord, runs: list[RunRecord], statuses: dict[int, str]) -> Table:
-    table = Table(title=f"{exp.name} (experiment {exp.id})", title_justify="left")
+    table = Table(title=_title(exp), title_justify="left")
     for col in ("run", "point", "rep", "status", "generation", "best"):
         table.add_column(col)
     for r in runs:
         metric, best = primary(r)
         gen = "-" if r.generation is None else str(r.generation)
         table.add_row(
-            str(r.id),
-            _point_text(r.point),
-            str(r.replicate),
-            statuses[r.id],
-            f"{gen}/{r.generations}",
-            _value_text(metric, best),
+            *map(
+                _text,
+                (
+                    str(r.id),
+                    _point_text(r.point),
+                    str(r.replicate),
+                    statuses[r.id],
+                    f"{gen}/{r.generations}",
+                    _value_text(metric, best),
+                ),
+            )
         )
     return table
 
 
 def _point_table(exp: ExperimentRecord, runs: list[RunRecord], statuses: dict[int, str]) -> Table:
-    table = Table(title=f"{exp.name} (experiment {exp.id})", title_justify="left")
+    table = Table(title=_title(exp), title_justify="left")
     for col in ("point", "runs", "progress", "best", "mean"):
         table.add_column(col)
     points: dict[int, list[RunRecord]] = {}
@@ -199,11 +216,16 @@ def _point_table(exp: ExperimentRecord, runs: list[RunRecord], statuses: dict[in
             if len(values) < len(part):
                 mean += f" ({len(values)} of {len(part)} runs)"
         table.add_row(
-            _point_text(part[0].point),
-            _counts(statuses[r.id] for r in part),
-            f"{done}/{total} ({100 * done // total}%)",
-            "-" if best is None else _value_text(metric, primary(best)[1]),
-            mean,
+            *map(
+                _text,
+                (
+                    _point_text(part[0].point),
+                    _counts(statuses[r.id] for r in part),
+                    f"{done}/{total} ({100 * done // total}%)",
+                    "-" if best is None else _value_text(metric, primary(best)[1]),
+                    mean,
+                ),
+            )
         )
     return table
 
@@ -255,16 +277,19 @@ def show(
         print_json(info)
         return
     out.print(
-        f"run {run.id} of experiment {run.experiment}: {info['status']}, generation "
-        f"{'-' if run.generation is None else run.generation}/{run.generations}",
+        visible(
+            f"run {run.id} of experiment {run.experiment}: {info['status']}, generation "
+            f"{'-' if run.generation is None else run.generation}/{run.generations}"
+        ),
         markup=False,
     )
     out.print(
-        f"seed {run.seed}, replicate {run.replicate}, point {run.point or '{}'}", markup=False
+        visible(f"seed {run.seed}, replicate {run.replicate}, point {run.point or '{}'}"),
+        markup=False,
     )
     for table in ("family", "algorithm"):
         params = ", ".join(f"{k}={v}" for k, v in run.params[table].items())
-        out.print(f"{table}: {params}", markup=False)
+        out.print(visible(f"{table}: {params}"), markup=False)
     if run.summary:
         out.print(
             "last generation: " + ", ".join(f"{k}={v:.10g}" for k, v in run.summary.items()),

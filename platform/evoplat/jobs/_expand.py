@@ -104,9 +104,11 @@ def derive_seed(experiment_seed: int, point: dict[str, Any], replicate: int, rng
     return int.from_bytes(digest[:8], "big") >> (64 - _SEED_BITS[rng])
 
 
-def _resolved(params: dict[str, Any], dotted: str) -> Any:
+def _resolved(params: dict[str, Any], dotted: str, given: Any) -> Any:
+    """The resolved value of sweep key ``dotted`` (``given`` where a family's or algorithm's
+    resolution leaves the key out)."""
     table, _, key = dotted.partition(".")
-    return params[table][key]
+    return params.get(table, {}).get(key, given)
 
 
 def expand(spec: JobSpec) -> list[NewRun]:
@@ -118,7 +120,7 @@ def expand(spec: JobSpec) -> list[NewRun]:
     for index, point in enumerate(grid_points(spec)):
         params = resolve_point(spec, point, family, algorithm)
         # Seeds come from the resolved values, so that 0 and 0.0 name the same grid point.
-        canonical = {key: _resolved(params, key) for key in point}
+        canonical = {key: _resolved(params, key, value) for key, value in point.items()}
         for replicate in range(spec.experiment["replicates"]):
             seed = (
                 seeds[replicate]

@@ -15,7 +15,8 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from evoplat._suggest import close_match
-from evoplat.errors import JobFileError
+from evoplat.errors import InputError, JobFileError
+from evoplat.jobs._nesting import TOO_DEEP, too_deep
 
 _TABLES = ("experiment", "family", "algorithm", "sweep", "execution")
 
@@ -26,11 +27,20 @@ def _likely_table(table: str) -> str:
 
 
 def parse_value(text: str) -> Any:
-    """A TOML value, or the text itself when it is not one."""
+    """A TOML value, or the text itself when it is not one.
+
+    Raises:
+        InputError: a value of arrays or inline tables nested too deeply.
+    """
     try:
-        return tomllib.loads(f"v = {text}")["v"]
+        value = tomllib.loads(f"v = {text}")["v"]
     except ValueError:  # not TOML (TOMLDecodeError), or an integer of over 4300 digits
         return text
+    except RecursionError:  # tomllib recurses once per level of arrays and inline tables
+        raise InputError(TOO_DEEP) from None
+    if too_deep(value):
+        raise InputError(TOO_DEEP)
+    return value
 
 
 def apply_overrides(
@@ -55,7 +65,10 @@ def apply_overrides(
                 + _likely_table(table),
                 key=key,
             )
-        value = parse_value(raw.strip())
+        try:
+            value = parse_value(raw.strip())
+        except InputError as exc:
+            raise JobFileError(where, str(exc), key=key) from None
         target = doc.setdefault(table, {})
         if not isinstance(target, dict):
             raise JobFileError(source, f"must be a table ([{table}])", key=table)
@@ -67,9 +80,15 @@ def apply_overrides(
     return doc
 
 
+_SHOWN_LENGTH = 100
+"""Characters of an override quoted in a message (a 5,000-deep array is 10,000)."""
+
+
 def _shown(text: str) -> str:
     """``text`` as typed, or quoted with escapes if it holds a newline or another control
-    character (an error message is one line)."""
+    character (an error message is one line); cut short if it is long."""
+    if len(text) > _SHOWN_LENGTH:
+        text = text[: _SHOWN_LENGTH - 3] + "..."
     return text if text.isprintable() else json.dumps(text, ensure_ascii=False)
 
 

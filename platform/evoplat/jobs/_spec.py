@@ -16,10 +16,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from evoplat._names import name_problem
 from evoplat._suggest import unknown_name
 from evoplat.algorithms import RNG_MODES, Algorithm, load_algorithm
 from evoplat.errors import JobFileError, NotFoundError, ParamError
 from evoplat.families import Family, ParamSpec, load_family, resolve_params
+from evoplat.jobs._nesting import TOO_DEEP, too_deep
 from evoplat.jobs._overrides import apply_overrides
 
 TABLES = ("experiment", "family", "algorithm", "sweep", "execution")
@@ -100,8 +102,6 @@ EXECUTION_PARAMS: tuple[ParamSpec, ...] = (
         "remember evaluations per worker process: a genome seen before is not simulated again",
     ),
 )
-
-SWEEPABLE = ("family", "algorithm", "experiment.generations")
 
 
 def _execution_default(name: str) -> Any:
@@ -201,12 +201,16 @@ def parse_job(text: str, source: str = "<job>", overrides: Sequence[str] = ()) -
         raise JobFileError(source, f"not valid TOML: {exc}") from None
     except ValueError:  # an integer of more digits than Python converts (4300)
         raise JobFileError(source, "a number with too many digits") from None
+    except RecursionError:  # tomllib recurses once per level of arrays and inline tables
+        raise JobFileError(source, TOO_DEEP) from None
+    _check_nesting(document, source)  # before the overrides copy it (recursively)
     document = apply_overrides(document, overrides, source)
     return validate_document(document, source)
 
 
 def validate_document(document: Mapping[str, Any], source: str) -> JobSpec:
     """Validate a parsed job document."""
+    _check_nesting(document, source)
     for key, value in document.items():
         if key not in TABLES:
             raise JobFileError(source, unknown_name(key, TABLES, "table"), key=key)
@@ -300,17 +304,19 @@ def _check_size(sweep: Mapping[str, list[Any]], experiment: Mapping[str, Any], s
         )
 
 
+def _check_nesting(document: Mapping[str, Any], source: str) -> None:
+    """Refuse a document nested too deeply, naming the top-level key that holds the depth."""
+    for key, value in document.items():
+        if too_deep(value):
+            raise JobFileError(source, TOO_DEEP, key=key)
+
+
 def _check_name(source: str, name: str) -> None:
-    if not name.strip() or len(name) > 200 or any(ord(ch) < 32 for ch in name):
-        raise JobFileError(
-            source,
-            "expected a non-empty name of at most 200 printable characters",
-            key="experiment.name",
-        )
-    if name.isascii() and name.isdigit():
-        raise JobFileError(
-            source, "a name must not be all digits (digits mean an id)", key="experiment.name"
-        )
+    """The rules of every experiment name (:func:`evoplat._names.name_problem`), for a job
+    file's name and ``--name``."""
+    problem = name_problem(name)
+    if problem is not None:
+        raise JobFileError(source, problem, key="experiment.name")
 
 
 def _resolve_table(
@@ -348,13 +354,9 @@ def _sweep(table: Mapping[str, Any], source: str) -> dict[str, list[Any]]:
     sweep: dict[str, list[Any]] = {}
     for key, values in _flatten_sweep(table):
         where = f"sweep.{key}"
-        if not any(key == s or key.startswith(s + ".") for s in SWEEPABLE):
-            raise JobFileError(
-                source,
-                "cannot sweep this key (sweep family.* and algorithm.* parameters, or "
-                "experiment.generations)",
-                key=where,
-            )
+        problem = _sweep_key_problem(key)
+        if problem is not None:
+            raise JobFileError(source, problem, key=where)
         if key.endswith(".name"):
             raise JobFileError(
                 source,
@@ -380,6 +382,31 @@ def _sweep(table: Mapping[str, Any], source: str) -> dict[str, list[Any]]:
             seen[value_key] = value
         sweep[key] = values
     return sweep
+
+
+def _sweep_key_problem(key: str) -> str | None:
+    """Why ``key`` (dotted, after ``sweep.``) cannot be swept, or ``None``: a sweep key names
+    one parameter, ``family.NAME`` or ``algorithm.NAME``, or ``experiment.generations``; a
+    longer key goes through a parameter's value as if it were a table."""
+    table, _, rest = key.partition(".")
+    name = rest.partition(".")[0]
+    if key == "experiment.generations" or (
+        table in ("family", "algorithm") and name and name == rest
+    ):
+        return None
+    if key.startswith("experiment.generations."):
+        through = "experiment.generations"
+    elif table in ("family", "algorithm") and name:
+        through = f"{table}.{name}"
+    else:
+        return (
+            "cannot sweep this key (sweep family.* and algorithm.* parameters, or "
+            "experiment.generations)"
+        )
+    return (
+        f"cannot sweep this key: {through} is a parameter, not a table "
+        f'(sweep it whole: "{through}" = [...])'
+    )
 
 
 def _sweep_value_key(value: Any) -> str:

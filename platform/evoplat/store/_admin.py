@@ -17,6 +17,8 @@ from typing import Any
 from sqlalchemy import Connection, Table, bindparam, delete, select, update
 from sqlalchemy.exc import IntegrityError, OperationalError
 
+from evoplat._names import name_problem
+from evoplat._process import parse_owner
 from evoplat.errors import ExperimentExistsError, InputError, NotFoundError
 from evoplat.records import ExperimentRecord, RunRecord, dumps
 from evoplat.store import _tables as tables
@@ -228,13 +230,10 @@ class Admin:
 
 
 def check_name(name: str) -> None:
-    """Refuse a name that a job file could not give an experiment."""
-    if not name.strip() or len(name) > 200 or any(ord(ch) < 32 or ord(ch) == 127 for ch in name):
-        raise InputError(
-            f"new name {name!r}: expected a non-empty name of at most 200 printable characters"
-        )
-    if name.isascii() and name.isdigit():
-        raise InputError(f"new name {name!r}: a name must not be all digits (digits mean an id)")
+    """Refuse a name that a job file could not give an experiment (the same rules)."""
+    problem = name_problem(name)
+    if problem is not None:
+        raise InputError(f"new name {name!r}: {problem}")
 
 
 def _experiment_row(conn: Connection, experiment_id: int, *, lock: bool) -> Any:
@@ -283,22 +282,20 @@ def _refuse_held(experiment: Any, runs: list[Any], now: float, dead_holders: Seq
     holders = sorted({_holder(r.lease_owner) for r in held})
     drivers = "a live driver" if len(holders) == 1 else f"{len(holders)} live drivers"
     runs_are = f"run {shown} is" if len(ids) == 1 else f"runs {shown} are"
-    it = "it" if len(holders) == 1 else "them"
+    it, it_is = ("it", "it is") if len(holders) == 1 else ("them", "they are")
     raise InputError(
         f"{_named(experiment.name, experiment.id)}: {runs_are} held by {drivers} "
         f"({', '.join(holders[:3])}{', ...' if len(holders) > 3 else ''}); stop {it} (Ctrl-C "
-        f"or SIGTERM) or wait until {it} is done, then try again (see: evoplat status)"
+        f"or SIGTERM) or wait until {it_is} done, then try again (see: evoplat status)"
     )
 
 
 def _holder(owner: str | None) -> str:
-    """A lease owner ``host:pid:start:nonce`` as a person would name it."""
+    """A lease owner ``host:pid:start:place:nonce`` as a person would name it."""
     if owner is None:
         return "an unknown driver"
-    parts = owner.rsplit(":", 3)
-    if len(parts) == 4 and parts[1].isdigit():
-        return f"pid {parts[1]} on {parts[0]}"
-    return owner
+    parts = parse_owner(owner)
+    return owner if parts is None else f"pid {parts.pid} on {parts.host}"
 
 
 def _named(name: str | None, experiment_id: int) -> str:
