@@ -13,16 +13,19 @@ others work Arrowbot, to compare the take-over of a real family with its undistu
 
 from __future__ import annotations
 
+import json
 import os
+import shutil
 import signal
 import subprocess
+from collections.abc import Sequence
 from pathlib import Path
 
 import psutil
 import pytest
 
 from evoplat._faults import VARIABLE
-from evoplat.driver import submit
+from evoplat.driver import holder_is_dead, submit
 from evoplat.jobs import load_job
 from evoplat.store import open_store
 
@@ -71,12 +74,17 @@ def unexpired(url: str, runs: set[int]) -> int:
 
 
 def start_driver(
-    evoplat_bin: str, url: str, lease: float = LEASE, **env: str
+    evoplat_bin: str,
+    url: str,
+    lease: float = LEASE,
+    prefix: Sequence[str] = (),
+    **env: str,
 ) -> subprocess.Popen[str]:
-    """``evoplat work`` holding at most 2 runs, under leases of ``lease`` seconds."""
+    """``evoplat work`` holding at most 2 runs, under leases of ``lease`` seconds (run by the
+    command ``prefix``, if any)."""
     return subprocess.Popen(
         [
-            evoplat_bin, "work", "--db", url, "--inline", "--quiet",
+            *prefix, evoplat_bin, "work", "--db", url, "--inline", "--quiet",
             "--max-held", "2", "--lease-seconds", str(lease),
         ],
         stdout=subprocess.PIPE,
@@ -226,3 +234,62 @@ def test_a_driver_hung_inside_a_write_does_not_block_its_runs(
     finally:
         store.close()
     assert_same_results(reference, postgres_url)
+
+
+NAMESPACED = ("unshare", "--pid", "--fork", "--kill-child", "--mount-proc")
+"""A command in a pid namespace of its own, on this host (as in a container that shares the
+host's name: ``docker run --network host``, Kubernetes ``hostNetwork``)."""
+
+
+def test_drivers_in_two_pid_namespaces_of_one_host_take_none_of_each_others_runs(
+    tmp_path: Path, evoplat_bin: str, db_url: str
+) -> None:
+    """Two drivers on one host name, one of them in another pid namespace: neither takes the
+    other's runs for those of a dead driver (a pid means another process, or none, in the
+    other namespace), `evoplat status` shows none of their runs interrupted, and both end
+    with the results of an undisturbed run."""
+    if shutil.which("unshare") is None or subprocess.run([*NAMESPACED, "true"]).returncode:
+        pytest.skip("needs unshare and the right to make a pid namespace (root)")
+    job = write_job(tmp_path, JOB)
+    reference = undisturbed(tmp_path, job)
+    store = open_store(db_url)
+    submit(store, load_job(job))
+    store.close()
+    drivers = [
+        start_driver(evoplat_bin, db_url),
+        start_driver(evoplat_bin, db_url, prefix=NAMESPACED),
+    ]
+
+    def pids_holding() -> set[str]:
+        return {o.split(":")[1] for o in holders(db_url).values() if o}
+
+    try:
+        wait_until(lambda: len(pids_holding()) == 2, "both drivers holding runs", processes=drivers)
+        # Judged from this process (outside the namespace), as `status` and `delete` judge.
+        held = [o for o in holders(db_url).values() if o]
+        judged_dead = [o for o in held if holder_is_dead(o)]
+        shown = subprocess.run(
+            [evoplat_bin, "status", "--db", db_url, "--runs", "--json"],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+        outputs = [d.communicate(timeout=900) for d in drivers]
+    finally:
+        for d in drivers:
+            if d.poll() is None:
+                d.kill()
+                d.communicate()
+    for d, (_out, err) in zip(drivers, outputs, strict=True):
+        assert d.returncode == 0, err
+        assert "no longer held by this driver" not in err
+    assert judged_dead == [], held
+    assert shown.returncode == 0, shown.stderr
+    assert "interrupted" not in {r["status"] for r in json.loads(shown.stdout)}
+    store = open_store(db_url, initialize=False)
+    try:
+        runs = store.runs()
+        assert len(runs) == RUNS and {r.status for r in runs} == {"finished"}
+    finally:
+        store.close()
+    assert_same_results(reference, db_url)

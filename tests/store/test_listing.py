@@ -37,6 +37,7 @@ from evoplat.store._database import _SERVER_CLOCK
 from evoplat.store._url import plain_url
 
 from conftest import postgres_base_url
+from dbdump import execute
 from sample_jobs import run_params
 from waiting import wait_until
 
@@ -207,11 +208,11 @@ BROKEN: dict[str, tuple[list[str], str]] = {
     "only a view": (["CREATE VIEW v AS SELECT 1 AS x"], "has no evoplat schema yet"),
     "an older revision": (
         [VERSIONS, "INSERT INTO alembic_version VALUES ('0002')"],
-        "is at schema revision 0002, this evoplat needs 0003; run: evoplat db upgrade",
+        "is at schema revision 0002, this evoplat needs 0004; run: evoplat db upgrade",
     ),
     "a newer revision": (
         [VERSIONS, "INSERT INTO alembic_version VALUES ('9999')"],
-        "which is newer than this evoplat knows (0003)",
+        "which is newer than this evoplat knows (0004)",
     ),
     "several revisions": (
         [
@@ -231,13 +232,7 @@ def test_a_database_at_another_revision_is_refused_alike(db_url: str, case: str)
     path = sqlite_path(resolve_url(db_url))
     if path:
         Path(path).touch()
-    engine = sa.create_engine(db_url)
-    try:
-        with engine.begin() as conn:
-            for statement in statements:
-                conn.execute(sa.text(statement))
-    finally:
-        engine.dispose()
+    execute(db_url, *statements)
     assert plain_url(db_url) is not None
     got = refusal(lambda: read_listing(db_url))
     assert got == refusal(lambda: _listing._through_store(db_url, None))

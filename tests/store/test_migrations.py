@@ -18,7 +18,7 @@ from evoplat.store import SqlStore, open_store, sqlite_path
 from evoplat.store._models import metadata
 from evoplat.store._schema import alembic_config, alembic_head, head_revision
 
-from dbdump import query
+from dbdump import execute, query
 
 FIXTURES = Path(__file__).parent / "fixtures"
 
@@ -231,3 +231,87 @@ def test_every_revision_downgrades_and_upgrades_again_without_changing_rows(
                 assert without_rowid() == (target == "0001")
     finally:
         engine.dispose()
+
+
+ID_COLUMNS = {
+    "experiments": {"id"},
+    "runs": {"id", "experiment_id"},
+    "genomes": {"run_id", "genome_id", "parent_id", "lineage_id"},
+    "generations": {"run_id", "best_genome_id"},
+    "checkpoints": {"run_id"},
+    "lineages": {"run_id", "lineage_id", "parent_lineage_id"},
+    "evaluation_failures": {"id", "run_id", "genome_id"},
+}
+"""Every column holding an id: 64-bit from revision 0004 on."""
+
+
+def column_types(url: str) -> dict[tuple[str, str], str]:
+    """The declared type of every column of the evoplat tables, as the database names it."""
+    engine = sa.create_engine(url)
+    try:
+        with engine.connect() as conn:
+            inspector = sa.inspect(conn)
+            return {
+                (table, c["name"]): str(c["type"]).upper()
+                for table in ID_COLUMNS
+                for c in inspector.get_columns(table)
+            }
+    finally:
+        engine.dispose()
+
+
+def test_a_revision_0003_database_with_rows_upgrades_to_64_bit_ids(
+    db_url: str, rows_0001: dict[str, list[Any]]
+) -> None:
+    """Postgres: every id column (and the sequences that give ids, and the views' genome ids)
+    becomes BIGINT, every row kept; ids beyond 2^31 are then stored. SQLite: nothing changes
+    (INTEGER is 64-bit there, and an INTEGER PRIMARY KEY must stay the rowid)."""
+    fixture_0001_at(db_url)
+    engine = sa.create_engine(db_url)
+    try:
+        with engine.begin() as conn:
+            command.upgrade(alembic_config(conn), "0003")
+    finally:
+        engine.dispose()
+    assert revision_of(db_url) == "0003"
+    before = column_types(db_url)
+    assert_same_rows(contents(db_url), rows_0001)
+    store = SqlStore(db_url)
+    try:
+        assert store.upgrade_schema() == ("0003", head_revision())
+    finally:
+        store.close()
+    assert head_revision() == "0004"
+    assert_same_rows(contents(db_url), rows_0001)
+    after = column_types(db_url)
+    ids = {(table, column) for table, columns in ID_COLUMNS.items() for column in columns}
+    sqlite = sqlite_path(db_url) is not None
+    if sqlite:
+        assert after == before
+        assert {after[c] for c in ids} == {"INTEGER"}
+    else:
+        assert {before[c] for c in ids} == {"INTEGER"}
+        assert {after[c] for c in ids} == {"BIGINT"}
+        assert {k: v for k, v in after.items() if k not in ids} == {
+            k: v for k, v in before.items() if k not in ids
+        }
+        sequences = query(
+            db_url,
+            "SELECT data_type FROM information_schema.sequences "
+            "WHERE sequence_schema = current_schema()",
+        )
+        assert sorted(sequences) == [("bigint",)] * 3
+    big = 2**40
+    run, gid = min(r[:2] for r in rows_0001["genomes"])
+    execute(
+        db_url,
+        f"INSERT INTO genomes SELECT run_id, {big}, local_id, genome_id, {big}, "
+        f"birth_generation, operator, data, metrics FROM genomes "
+        f"WHERE run_id = {run} AND genome_id = {gid}",
+        f"UPDATE generations SET population = '[{big}]', best_genome_id = {big} "
+        f"WHERE run_id = {run} AND generation = 0",
+    )
+    assert query(db_url, f"SELECT parent_id FROM genomes WHERE genome_id = {big}") == [(gid,)]
+    assert query(
+        db_url, f"SELECT genome_id FROM population WHERE run_id = {run} AND generation = 0"
+    ) == [(big,)]

@@ -18,8 +18,10 @@ log = logging.getLogger(__name__)
 
 
 def dead_holders(store: Store, owner: str, experiment_id: int | None) -> list[str]:
-    """The other drivers holding ``running`` runs that are known to be dead (same host,
-    process gone): their runs may be taken over at once, without waiting for the lease."""
+    """The other drivers holding ``running`` runs that are known to be dead (same host name,
+    boot and pid namespace as this process, and their process gone: see
+    :func:`holder_is_dead`): their runs may be taken over at once, without waiting for the
+    lease."""
     running = store.runs(experiment_id, statuses=["running"])
     return sorted(
         {

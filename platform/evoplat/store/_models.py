@@ -41,6 +41,14 @@ NAMING = {
 
 metadata = MetaData(naming_convention=NAMING)
 
+ID = BigInteger().with_variant(Integer(), "sqlite")
+"""Every id column and every column holding an id (experiments, runs, genomes, lineages,
+failures; the foreign keys, parent ids, best genome ids): 64 bits. A run may hold more than
+2^31 genomes within the limits (10^7 generations of 10^4), and ids from users reach queries
+(`evoplat show 3000000000`). SQLite's INTEGER is 64-bit already, and must stay exactly INTEGER
+there: an ``INTEGER PRIMARY KEY`` is the rowid (migration 0002); a BIGINT one would not be
+assigned ids. Postgres columns became BIGINT in migration 0004."""
+
 
 def _required(name: str, *args: Any, **kwargs: Any) -> Column[Any]:
     """A NOT NULL column (what an ORM ``Mapped[int]`` declares)."""
@@ -55,7 +63,7 @@ def _optional(name: str, *args: Any) -> Column[Any]:
 experiments = Table(
     "experiments",
     metadata,
-    _required("id", Integer, primary_key=True, autoincrement=True),
+    _required("id", ID, primary_key=True, autoincrement=True),
     _required("name", String(200), unique=True),
     _required("spec", Text),
     _optional("job_file", Text),
@@ -67,8 +75,8 @@ experiments = Table(
 runs = Table(
     "runs",
     metadata,
-    _required("id", Integer, primary_key=True, autoincrement=True),
-    _required("experiment_id", Integer, ForeignKey("experiments.id")),
+    _required("id", ID, primary_key=True, autoincrement=True),
+    _required("experiment_id", ID, ForeignKey("experiments.id")),
     _required("point_index", Integer),
     _required("replicate", Integer),
     _required("seed", BigInteger),
@@ -94,11 +102,11 @@ runs = Table(
 genomes = Table(
     "genomes",
     metadata,
-    _required("run_id", Integer, ForeignKey("runs.id"), primary_key=True),
-    _required("genome_id", Integer, primary_key=True, autoincrement=False),
+    _required("run_id", ID, ForeignKey("runs.id"), primary_key=True),
+    _required("genome_id", ID, primary_key=True, autoincrement=False),
     _required("local_id", BigInteger),
-    _optional("parent_id", Integer),
-    _optional("lineage_id", Integer),
+    _optional("parent_id", ID),
+    _optional("lineage_id", ID),
     _required("birth_generation", Integer),
     _required("operator", String(64)),
     _required("data", LargeBinary),
@@ -108,12 +116,12 @@ genomes = Table(
 generations = Table(
     "generations",
     metadata,
-    _required("run_id", Integer, ForeignKey("runs.id"), primary_key=True),
+    _required("run_id", ID, ForeignKey("runs.id"), primary_key=True),
     _required("generation", Integer, primary_key=True, autoincrement=False),
     _required("population_size", Integer),
     _required("front_size", Integer),
     _required("children", Integer),
-    _required("best_genome_id", Integer),
+    _required("best_genome_id", ID),
     _required("summary", Text),
     _required("population", Text),
     _required("front", Text),
@@ -126,7 +134,7 @@ migration) expand them into one row per member for SQL queries."""
 checkpoints = Table(
     "checkpoints",
     metadata,
-    _required("run_id", Integer, ForeignKey("runs.id"), primary_key=True),
+    _required("run_id", ID, ForeignKey("runs.id"), primary_key=True),
     _required("generation", Integer),
     _required("state", Text),
 )
@@ -135,11 +143,11 @@ checkpoints = Table(
 lineages = Table(
     "lineages",
     metadata,
-    _required("run_id", Integer, ForeignKey("runs.id"), primary_key=True),
-    _required("lineage_id", Integer, primary_key=True, autoincrement=False),
+    _required("run_id", ID, ForeignKey("runs.id"), primary_key=True),
+    _required("lineage_id", ID, primary_key=True, autoincrement=False),
     _required("born_generation", Integer),
     _optional("ended_generation", Integer),
-    _optional("parent_lineage_id", Integer),
+    _optional("parent_lineage_id", ID),
     _required("origin", String(64)),
     _required("data", Text),
 )
@@ -150,10 +158,10 @@ when a lineage is born and again when it is discarded, in that generation's tran
 failures = Table(
     "evaluation_failures",
     metadata,
-    _required("id", Integer, primary_key=True, autoincrement=True),
-    _required("run_id", Integer, ForeignKey("runs.id")),
+    _required("id", ID, primary_key=True, autoincrement=True),
+    _required("run_id", ID, ForeignKey("runs.id")),
     _optional("generation", Integer),
-    _optional("genome_id", Integer),
+    _optional("genome_id", ID),
     _required("attempt", Integer),
     _required("worker", Text),
     _required("error", Text),

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 from evoplat._shell import shell_quote
 from evoplat.errors import SchemaMismatchError
 
-HEAD_REVISION = "0003"
+HEAD_REVISION = "0004"
 """The revision this evoplat's code expects: the last migration in ``migrations/versions``
 (tests/store/test_migrations.py checks that Alembic finds the same head)."""
 

@@ -28,6 +28,16 @@ def is_row_id(value: int) -> bool:
     return 0 <= value <= MAX_ROW_ID
 
 
+MAX_GENERATION_NUMBER = 2**31 - 1
+"""The largest generation number a database holds (a 32-bit column: the limits allow 10^7)."""
+
+
+def is_generation_number(value: int) -> bool:
+    """Whether ``value`` can be a generation number in the database: a larger one names
+    nothing, and Postgres refuses to compare the column with it ("integer out of range")."""
+    return 0 <= value <= MAX_GENERATION_NUMBER
+
+
 def find_experiment(
     ref: str | int,
     by_id: Callable[[int], _R | None],
