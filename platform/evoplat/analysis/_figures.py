@@ -3,11 +3,18 @@
 Every condition keeps one colour in every figure of a page (its place in the sorted list of
 conditions), and its line and band share it and one legend group, so that hiding a condition
 in the legend hides its band too.
+
+Plotly renders a subset of HTML in titles, axis titles, legend names, hover labels and
+category ticks (``<b>``, ``<a href>``, ...). Every such text here comes from a run database
+(parameter and summary keys, condition labels, swept values), so it is escaped with
+:func:`as_text`: plotly shows it as typed and renders no markup from it.
 """
 
 from __future__ import annotations
 
+import html
 from collections.abc import Sequence
+from typing import Any
 
 import pandas as pd
 import plotly.graph_objects as go
@@ -15,6 +22,16 @@ from plotly.colors import qualitative
 
 PALETTE: tuple[str, ...] = tuple(qualitative.Plotly) + tuple(qualitative.D3[1::2])
 """The conditions' colours, in order."""
+
+
+def as_text(value: object) -> str:
+    """``value`` as text plotly shows as typed (``<b>`` stays ``<b>``, never bold)."""
+    return html.escape(str(value), quote=False)
+
+
+def _category(value: Any) -> Any:
+    """A value on an axis: numbers as they are, strings (categories) escaped like names."""
+    return as_text(value) if isinstance(value, str) else value
 
 
 def colour(index: int) -> str:
@@ -42,12 +59,12 @@ def plot_curves(
     """A line (the mean) and its 95% band per condition, from :func:`curves`.
 
     ``order`` fixes the conditions' colours (default: sorted), so that several figures of
-    one page agree.
+    one page agree. Titles and names are text, shown as typed (see :func:`as_text`).
     """
     fig = go.Figure()
     colours = _colours(data["group"].astype(str).tolist(), order)
     for group, part in data.groupby("group", sort=True):
-        name, c = str(group), colours.get(str(group), colour(len(colours)))
+        name, c = as_text(group), colours.get(str(group), colour(len(colours)))
         x = part["generation"].tolist()
         fig.add_trace(
             go.Scatter(
@@ -77,9 +94,9 @@ def plot_curves(
             )
         )
     fig.update_layout(
-        title=title,
+        title=as_text(title),
         xaxis_title="generation",
-        yaxis_title=y_label or "value",
+        yaxis_title=as_text(y_label or "value"),
         legend={"title": {"text": "condition"}},
     )
     return fig
@@ -87,15 +104,16 @@ def plot_curves(
 
 def plot_sweep(data: pd.DataFrame, *, parameter: str, metric: str, title: str = "") -> go.Figure:
     """``metric`` against ``parameter`` at a few generations, from :func:`sweep_values`: one
-    line with 95% error bars per generation (and per value of the other swept keys)."""
+    line with 95% error bars per generation (and per value of the other swept keys). Titles,
+    names and string values are text, shown as typed (see :func:`as_text`)."""
     fig = go.Figure()
     keys = list(data.groupby(["generation", "others"], sort=True).groups)
     for i, (generation, others) in enumerate(keys):
         part = data[(data["generation"] == generation) & (data["others"] == others)]
-        name = f"generation {generation}" + (f", {others}" if others else "")
+        name = as_text(f"generation {generation}" + (f", {others}" if others else ""))
         fig.add_trace(
             go.Scatter(
-                x=part["value"],
+                x=[_category(v) for v in part["value"].tolist()],
                 y=part["mean"],
                 mode="lines+markers",
                 name=name,
@@ -109,9 +127,9 @@ def plot_sweep(data: pd.DataFrame, *, parameter: str, metric: str, title: str = 
             )
         )
     fig.update_layout(
-        title=title or f"{metric} against {parameter}",
-        xaxis_title=parameter,
-        yaxis_title=metric,
+        title=as_text(title or f"{metric} against {parameter}"),
+        xaxis_title=as_text(parameter),
+        yaxis_title=as_text(metric),
     )
     return fig
 
@@ -127,19 +145,20 @@ def plot_fronts(
     """The genomes of final Pareto fronts, ``x`` against ``y``, one colour per condition (from
     :func:`final_fronts_frame` with a ``group`` column): each run's front is a step line
     through its members, the runs of a condition one trace (broken between runs), so that a
-    sweep of thousands of runs stays a few dozen traces."""
+    sweep of thousands of runs stays a few dozen traces. Titles and names are text, shown as
+    typed (see :func:`as_text`)."""
     fig = go.Figure()
     colours = _colours(data["group"].astype(str).tolist(), order)
     for group, part in data.groupby("group", sort=True):
-        name, c = str(group), colours.get(str(group), colour(len(colours)))
+        name, c = as_text(group), colours.get(str(group), colour(len(colours)))
         xs: list[float | None] = []
         ys: list[float | None] = []
-        text: list[str] = []
+        hover: list[str] = []
         for run_id, front in part.groupby("run_id", sort=True):
             front = front.sort_values([x, y])
             xs += [*front[x].astype(float).tolist(), None]
             ys += [*front[y].astype(float).tolist(), None]
-            text += [*(f"run {run_id}, genome {g}" for g in front["genome_id"]), ""]
+            hover += [*(f"run {run_id}, genome {g}" for g in front["genome_id"]), ""]
         fig.add_trace(
             go.Scatter(
                 x=xs,
@@ -149,10 +168,14 @@ def plot_fronts(
                 marker={"size": 6, "color": c},
                 name=name,
                 legendgroup=name,
-                text=text,
-                hovertemplate="%{text}<br>" + x + " %{x:.6g}<br>" + y + " %{y:.6g}"
+                text=hover,
+                hovertemplate="%{text}<br>"
+                + as_text(x)
+                + " %{x:.6g}<br>"
+                + as_text(y)
+                + " %{y:.6g}"
                 "<extra>%{fullData.name}</extra>",
             )
         )
-    fig.update_layout(title=title, xaxis_title=x, yaxis_title=y)
+    fig.update_layout(title=as_text(title), xaxis_title=as_text(x), yaxis_title=as_text(y))
     return fig

@@ -49,11 +49,13 @@ def selected_runs(
     reader: StoreReader, experiment: ExperimentRef, runs: Sequence[int] | None
 ) -> list[RunRecord]:
     exp = _experiment(reader, experiment)
-    found = reader.runs(exp.id)
     if runs is None:
-        return found
+        return reader.runs(exp.id)
     wanted = set(runs)
-    chosen = [r for r in found if r.id in wanted]
+    # Only the runs asked for are read: the dashboard's page of 500 of 50,000 runs.
+    ids = sorted(i for i in wanted if 0 <= i < 2**63)
+    found = [r for at in range(0, len(ids), 500) for r in reader.runs_by_ids(ids[at : at + 500])]
+    chosen = [r for r in found if r.experiment_id == exp.id]
     missing = wanted - {r.id for r in chosen}
     if missing:
         raise NotFoundError(f"experiment {exp.name} has no run {min(missing)}")

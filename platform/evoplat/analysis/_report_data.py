@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -118,10 +119,12 @@ def read_report(
     at: list[int] | None = None,
     every: int | None = None,
     url: str = "",
+    run_ids: Sequence[int] | None = None,
 ) -> ReportData:
     """Read what the report of ``experiment`` needs (one snapshot).
 
     Args:
+        run_ids: only these runs of it (default: all; the dashboard shows a page at a time).
         by: the conditions' keys (default: every swept key, one condition per grid point).
         at: the generations of the sweep panels and comparisons (default: three, evenly
             spaced up to the last generation every run reached).
@@ -130,7 +133,7 @@ def read_report(
     """
     start = time.perf_counter()
     with _reader(source) as reader:
-        records = selected_runs(reader, experiment, None)
+        records = selected_runs(reader, experiment, run_ids)
         if not records:
             raise InputError(f"experiment {experiment} has no runs")
         exp = reader.experiment(records[0].experiment_id)

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import datetime as dt
+import hashlib
 import html
 import json
 import math
+import re
 from collections.abc import Iterable, Sequence
 from typing import Any
 
@@ -19,7 +21,7 @@ from evoplat.analysis._conditions import (
     grid_summary,
     sweep_values,
 )
-from evoplat.analysis._figures import plot_curves, plot_fronts, plot_sweep
+from evoplat.analysis._figures import as_text, plot_curves, plot_fronts, plot_sweep
 from evoplat.analysis._report_data import BestGenome, ReportData
 
 _STYLE = """
@@ -67,12 +69,22 @@ def table(frame: pd.DataFrame, *, text_columns: Sequence[str] = ()) -> str:
     return f"<table><thead><tr>{head}</tr></thead><tbody>{''.join(body)}</tbody></table>"
 
 
+def figure_id(name: str) -> str:
+    """The HTML id of the figure called ``name``: ``figure-`` and the name's letters, digits,
+    ``_`` and ``-`` (at most 40), then a hash of the whole name, so that two names never share
+    an id. Names come from parameter and summary keys, and plotly writes the id into HTML and
+    JavaScript unescaped: nothing else of a name may reach it."""
+    safe = re.sub(r"[^A-Za-z0-9_-]+", "-", name).strip("-")[:40]
+    digest = hashlib.sha256(name.encode("utf-8", "surrogatepass")).hexdigest()[:10]
+    return f"figure-{safe}-{digest}" if safe else f"figure-{digest}"
+
+
 def _figure(fig: Any, name: str) -> str:
     fig.update_layout(height=460, margin={"t": 60, "l": 60, "r": 20, "b": 50})
     div = fig.to_html(
         full_html=False,
         include_plotlyjs=False,
-        div_id=f"figure-{name}",
+        div_id=figure_id(name),
         config={"responsive": True, "displaylogo": False},
     )
     return f'<div class="figure" data-figure="{_e(name)}">{div}</div>'
@@ -273,7 +285,7 @@ def _convergence_density(data: ReportData) -> list[str]:
         )
     )
     fig.update_layout(
-        title=f"final mu_l1 against the generation {primary} reached its final value",
+        title=as_text(f"final mu_l1 against the generation {primary} reached its final value"),
         xaxis_title="generation of convergence",
         yaxis_title="mu_l1 (final)",
     )

@@ -52,15 +52,24 @@ def dashboard(
 
     import uvicorn
 
-    from evoplat.dashboard import create_app, is_loopback, new_token
+    from evoplat.dashboard import (
+        Watched,
+        cookie_name,
+        create_app,
+        is_loopback,
+        new_token,
+        served_names,
+    )
+    from evoplat.store import resolve_url, sqlite_path
 
     if token is not None and len(token) < 8:
         raise fail("--token: give at least 8 characters")
     if token is None and not is_loopback(host):
         token = new_token()
-    store = open_db(db, initialize=False, read_only=True)
+    store = Watched(
+        lambda: open_db(db, initialize=False, read_only=True), sqlite_path(resolve_url(db))
+    )
     try:
-        app = create_app(store, token=token)
         try:
             listener = socket.create_server((host, port), family=_family(host))
         except OSError as exc:
@@ -68,6 +77,10 @@ def dashboard(
                 f"--host {host} --port {port}: cannot listen there ({exc.strerror})"
             ) from None
         address = listener.getsockname()
+        # On loopback only the names of this machine reach it (no DNS rebinding); elsewhere
+        # every request needs the token, which a page of another site does not have.
+        hosts = served_names(address[0]) if is_loopback(host) else None
+        app = create_app(store, token=token, hosts=hosts, cookie=cookie_name(address[1]))
         shown = f"[{address[0]}]" if ":" in address[0] else address[0]
         link = f"http://{shown}:{address[1]}/" + (f"?token={token}" if token else "")
         out.print(f"dashboard of {store.url} at {shell_quote(link)}", markup=False)

@@ -8,7 +8,25 @@ other address every request needs its access token.
 
 from __future__ import annotations
 
-from evoplat.dashboard._access import TokenRequired, is_loopback, new_token
+from evoplat.dashboard._access import (
+    HostAllowed,
+    TokenRequired,
+    cookie_name,
+    is_loopback,
+    new_token,
+    served_names,
+)
 from evoplat.dashboard._app import create_app
+from evoplat.dashboard._source import DatabaseReplacedError, Watched
 
-__all__ = ["TokenRequired", "create_app", "is_loopback", "new_token"]
+__all__ = [
+    "DatabaseReplacedError",
+    "HostAllowed",
+    "TokenRequired",
+    "Watched",
+    "cookie_name",
+    "create_app",
+    "is_loopback",
+    "new_token",
+    "served_names",
+]

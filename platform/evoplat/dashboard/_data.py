@@ -3,12 +3,13 @@ population and front with the best genome's ancestry. Each answer is read in one
 
 from __future__ import annotations
 
+import hashlib
 import math
 from typing import Any, TypeVar, cast
 
 from evoplat.jobs import ResolvedRun
 from evoplat.records import RunRecord
-from evoplat.store import TABLE_COLUMNS, Store, loads
+from evoplat.store import TABLE_COLUMNS, StatusTotals, Store, loads
 
 T = TypeVar("T")
 
@@ -28,15 +29,16 @@ def _clean(value: Any) -> Any:
     return value
 
 
-def _progress(runs: list[RunRecord]) -> dict[str, Any]:
-    done = sum(0 if r.generation is None else r.generation + 1 for r in runs)
-    total = sum(r.generations + 1 for r in runs)
-    statuses: dict[str, int] = {}
-    for r in runs:
-        statuses[r.status] = statuses.get(r.status, 0) + 1
+RUNS_PER_PAGE = 500
+"""Runs per page of an experiment's runs (its table, and its report's views when it has more)."""
+
+
+def _progress(totals: list[StatusTotals]) -> dict[str, Any]:
+    done = sum(t.generations_recorded for t in totals)
+    total = sum(t.generations_total for t in totals)
     return {
-        "runs": len(runs),
-        "statuses": statuses,
+        "runs": sum(t.runs for t in totals),
+        "statuses": {t.status: t.runs for t in totals},
         "generations_recorded": done,
         "generations_total": total,
         "fraction": done / total if total else 0.0,
@@ -44,35 +46,49 @@ def _progress(runs: list[RunRecord]) -> dict[str, Any]:
 
 
 def experiments(store: Store) -> list[dict[str, Any]]:
-    """Every experiment, oldest first, with its progress."""
+    """Every experiment, oldest first, with its progress (totalled by the database: a few
+    rows per experiment, whatever its number of runs)."""
     with store.snapshot() as reader:
         out = []
         for exp in reader.experiments():
-            runs = reader.runs(exp.id)
+            first = reader.run_page(exp.id, 0, 1)
             out.append(
                 {
                     "id": exp.id,
                     "name": exp.name,
-                    "family": runs[0].setup().family if runs else None,
+                    "family": first[0].setup().family if first else None,
                     "created_at": exp.created_at,
-                    **_progress(runs),
+                    **_progress(reader.run_totals(exp.id)),
                 }
             )
         return out
 
 
 def version(store: Store, experiment_id: int) -> str:
-    """Changes whenever a generation is recorded or a run changes status (the pages poll it)."""
+    """Changes whenever a generation is recorded or a run changes status (the pages poll it):
+    a digest of the runs' totals per status, the same size however many runs there are."""
     with store.snapshot() as reader:
-        runs = reader.runs(experiment_id)
-    recorded = sum(-1 if r.generation is None else r.generation for r in runs)
-    return f"{len(runs)}:{recorded}:{sorted((r.id, r.status) for r in runs)!s}"
+        totals = reader.run_totals(experiment_id)
+    return hashlib.sha256(repr(totals).encode()).hexdigest()[:32]
 
 
-def runs_of(store: Store, experiment_id: int) -> list[dict[str, Any]]:
-    """The runs of an experiment: id, grid point, replicate, status, progress, best value."""
+def pages(runs: int) -> int:
+    """How many pages ``runs`` runs take (at least one)."""
+    return max(1, -(-runs // RUNS_PER_PAGE))
+
+
+def page_of_runs(store: Store, experiment_id: int, page: int) -> tuple[list[RunRecord], int]:
+    """The runs on page ``page`` (1: the first) of an experiment, and how many runs it has."""
     with store.snapshot() as reader:
-        runs = reader.runs(experiment_id)
+        total = sum(t.runs for t in reader.run_totals(experiment_id))
+        runs = reader.run_page(experiment_id, (page - 1) * RUNS_PER_PAGE, RUNS_PER_PAGE)
+    return runs, total
+
+
+def runs_of(store: Store, experiment_id: int, page: int = 1) -> tuple[list[dict[str, Any]], int]:
+    """A page of the runs of an experiment - id, grid point, replicate, status, progress,
+    best value - and how many runs it has."""
+    runs, total = page_of_runs(store, experiment_id, page)
     out = []
     for r in runs:
         resolved = ResolvedRun.of(r)
@@ -88,7 +104,7 @@ def runs_of(store: Store, experiment_id: int) -> list[dict[str, Any]]:
                 "best": (r.summary or {}).get(f"best_{resolved.primary}"),
             }
         )
-    return clean(out)
+    return clean(out), total
 
 
 def run(store: Store, run_id: int) -> dict[str, Any]:

@@ -112,18 +112,39 @@ refresh(); setInterval(refresh, 2000);
     return _page("experiments", body, script)
 
 
-def experiment_page(experiment_id: int, name: str) -> str:
-    """The report's views of one experiment and its runs. The page comes at once; the views
-    follow (a big experiment takes seconds to read), and are read again and replaced whenever
-    a generation is recorded."""
+def _page_links(experiment_id: int, page: int, pages: int) -> str:
+    if pages <= 1:
+        return ""
+    links = [
+        f'<a href="/experiments/{experiment_id}?page={n}" rel="{rel}">{text}</a>'
+        for n, rel, text in ((page - 1, "prev", "previous page"), (page + 1, "next", "next page"))
+        if 1 <= n <= pages
+    ]
+    return f'<p class="note pages">page {page} of {pages}: {" ".join(links)}</p>'
+
+
+def page_note(first: int, last: int, runs: int, page: int, pages: int) -> str:
+    """What the report's views of one page of runs say first."""
+    return (
+        f'<p class="note" id="page-note">The views below are of runs {first} to {last} only '
+        f"(page {page} of {pages}; the experiment has {runs:,} runs).</p>"
+    )
+
+
+def experiment_page(experiment_id: int, name: str, page: int = 1, pages: int = 1) -> str:
+    """The report's views of one experiment and its runs, one page of runs at a time. The page
+    comes at once; the views follow (a big experiment takes seconds to read), and are read
+    again and replaced whenever a generation is recorded."""
+    links = _page_links(experiment_id, page, pages)
     body = (
         f'<h1 id="title">{html.escape(name)}</h1>'
-        '<h2>Runs</h2><table id="runs"></table>'
+        f'<h2>Runs</h2>{links}<table id="runs"></table>{links}'
         f'<div id="report" data-experiment="{experiment_id}">'
         '<p class="note" id="loading">reading the report ...</p></div>'
     )
     script = f"""
 const experimentId = {experiment_id};
+const pageQuery = "?page={page}";
 let seen = null;
 function runScripts(container) {{
   for (const old of container.querySelectorAll("script")) {{
@@ -133,7 +154,7 @@ function runScripts(container) {{
   }}
 }}
 async function refreshRuns() {{
-  const runs = await getJSON("/api/experiments/" + experimentId + "/runs");
+  const runs = await getJSON("/api/experiments/" + experimentId + "/runs" + pageQuery);
   const table = document.getElementById("runs");
   fillTable(table, ["id", "point", "replicate", "status", "generation", "generations",
                     "objective", "best"], runs.map(r => ({{...r, point: JSON.stringify(r.point)}})),
@@ -155,7 +176,7 @@ async function refresh() {{
     const v = await getJSON("/api/experiments/" + experimentId + "/version");
     if (v.version !== seen) {{
       await refreshRuns();
-      const response = await fetch("/experiments/" + experimentId + "/sections",
+      const response = await fetch("/experiments/" + experimentId + "/sections" + pageQuery,
                                    {{credentials: "same-origin"}});
       if (response.ok) {{
         const report = document.getElementById("report");
@@ -195,6 +216,8 @@ recorded.</p>
     script = f"""
 const runId = {run_id};
 const slider = document.getElementById("slider");
+// Plotly renders <b>, <a href> ... in titles and names: text from the database is escaped.
+const plain = s => String(s).replace(/&/g, "&amp;").replace(/</g, "&lt;").replace(/>/g, "&gt;");
 let follow = true, last = null, shown = null;
 async function show(g) {{
   const d = await getJSON("/api/runs/" + runId + "/generations/" + g);
@@ -208,8 +231,8 @@ async function show(g) {{
   }});
   Plotly.react("members", [trace(part(false), "population", "#aaaaaa"),
                            trace(part(true), "Pareto front", "#d62728")],
-               {{title: {{text: "generation " + g + ": " + x + " against " + y}},
-                 xaxis: {{title: {{text: x}}}}, yaxis: {{title: {{text: y}}}},
+               {{title: {{text: "generation " + g + ": " + plain(x) + " against " + plain(y)}},
+                 xaxis: {{title: {{text: plain(x)}}}}, yaxis: {{title: {{text: plain(y)}}}},
                  uirevision: "members"}});
   fillTable(document.getElementById("best"), ["genome_id", ...Object.keys(d.best.metrics)],
             [{{genome_id: d.best.genome_id, ...d.best.metrics}}], []);
@@ -237,8 +260,8 @@ async function refresh() {{
     " of " + info.generations + ", seed " + info.seed + ", point " + JSON.stringify(info.point);
   const o = "best_" + info.objectives[0];
   Plotly.react("history", [{{x: info.history.map(h => h.generation),
-                             y: info.history.map(h => h[o]), mode: "lines", name: o}}],
-               {{title: {{text: o + " over time"}}, xaxis: {{title: {{text: "generation"}}}},
+                             y: info.history.map(h => h[o]), mode: "lines", name: plain(o)}}],
+               {{title: {{text: plain(o) + " over time"}}, xaxis: {{title: {{text: "generation"}}}},
                  uirevision: "history"}});
   const failures = info.failures;
   const failuresTable = document.getElementById("failures");

@@ -81,6 +81,21 @@ class FrontRow(NamedTuple):
     genome_id: int
 
 
+class StatusTotals(NamedTuple):
+    """An experiment's runs of one status, totalled by the database (see
+    :meth:`StoreReader.run_totals`)."""
+
+    status: str
+    runs: int
+    generations_recorded: int
+    """Generations these runs have recorded (a run at generation g has recorded g + 1)."""
+    generations_total: int
+    """Generations these runs are to record (``generations`` + 1 each, generation 0 too)."""
+    fingerprint: int
+    """The sum over these runs of (id mod 10007 + 1) x (last generation + 2), the last
+    generation -1 before generation 0: it changes when one of them records a generation."""
+
+
 class DeletedRows(NamedTuple):
     """What :meth:`Store.delete_experiment` deleted: the experiment, and its rows per table
     (a generation's row holds its population and its Pareto front)."""
@@ -205,6 +220,33 @@ class StoreReader(ABC):
     @abstractmethod
     def checkpoint(self, run_id: int) -> Checkpoint | None:
         """The run's latest checkpoint (without members), or ``None`` before generation 0."""
+
+    def run_totals(self, experiment_id: int) -> list[StatusTotals]:
+        """The experiment's runs totalled per status, in status order: a few numbers whatever
+        the number of runs (what the dashboard polls), so that a run changing status or
+        recording a generation changes them. A SQL store totals in the database."""
+        totals: dict[str, StatusTotals] = {}
+        for r in self.runs(experiment_id):
+            last = -1 if r.generation is None else r.generation
+            t = totals.get(r.status, StatusTotals(r.status, 0, 0, 0, 0))
+            totals[r.status] = StatusTotals(
+                r.status,
+                t.runs + 1,
+                t.generations_recorded + last + 1,
+                t.generations_total + r.generations + 1,
+                t.fingerprint + (r.id % 10007 + 1) * (last + 2),
+            )
+        return [totals[s] for s in sorted(totals)]
+
+    def runs_by_ids(self, ids: Sequence[int]) -> list[RunRecord]:
+        """The runs with these ids (those that exist), by id. A SQL store reads only those."""
+        wanted = set(ids)
+        return [r for r in self.runs() if r.id in wanted]
+
+    def run_page(self, experiment_id: int, offset: int, limit: int) -> list[RunRecord]:
+        """The experiment's runs in id order from the ``offset``-th (0: the first), at most
+        ``limit`` of them. A SQL store reads only those."""
+        return self.runs(experiment_id)[max(0, offset) : max(0, offset) + max(0, limit)]
 
 
 class Store(StoreReader):

@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Iterator, Sequence
 from typing import Any
 
-from sqlalchemy import Connection, Table, and_, bindparam, func, select, text
+from sqlalchemy import BigInteger, Connection, Table, and_, bindparam, cast, func, select, text
 
 from evoplat.errors import NotFoundError
 from evoplat.records import Checkpoint, ExperimentRecord, GenomeRecord, RunRecord
@@ -15,10 +15,18 @@ from evoplat.store._contract import (
     FrontRow,
     GenerationRow,
     PopulationRow,
+    StatusTotals,
     StoreReader,
     TableName,
 )
-from evoplat.store._rows import experiment_of_row, find_experiment, is_row_id, loads, run_of_row
+from evoplat.store._rows import (
+    experiment_of_row,
+    find_experiment,
+    is_generation_number,
+    is_row_id,
+    loads,
+    run_of_row,
+)
 
 _ROW_BATCH = 5000
 
@@ -92,6 +100,41 @@ class SnapshotReader(StoreReader):
             query = query.where(tables.runs.c.status.in_(list(statuses)))
         return [run_of_row(r._mapping) for r in self._conn.execute(query)]
 
+    def run_totals(self, experiment_id: int) -> list[StatusTotals]:
+        if not is_row_id(experiment_id):
+            return []
+        r = tables.runs.c
+        last = func.coalesce(r.generation, -1)
+        # (bigint: on Postgres the product of two integer columns would be an integer)
+        weight = cast(r.id % 10007 + 1, BigInteger) * cast(last + 2, BigInteger)
+        query = (
+            select(
+                r.status,
+                func.count(),
+                func.coalesce(func.sum(last + 1), 0),
+                func.coalesce(func.sum(r.generations + 1), 0),
+                func.coalesce(func.sum(weight), 0),
+            )
+            .where(r.experiment_id == experiment_id)
+            .group_by(r.status)
+            .order_by(r.status)
+        )
+        return [
+            StatusTotals(str(status), int(n), int(done), int(total), int(fingerprint))
+            for status, n, done, total, fingerprint in self._conn.execute(query)
+        ]
+
+    def run_page(self, experiment_id: int, offset: int, limit: int) -> list[RunRecord]:
+        if not is_row_id(experiment_id) or limit <= 0:
+            return []
+        query = (
+            self._run_query()
+            .where(tables.runs.c.experiment_id == experiment_id)
+            .offset(max(0, offset))
+            .limit(limit)
+        )
+        return [run_of_row(row._mapping) for row in self._conn.execute(query)]
+
     def runs_by_ids(self, ids: Sequence[int]) -> list[RunRecord]:
         query = self._run_query().where(tables.runs.c.id.in_(list(ids)))
         return [run_of_row(r._mapping) for r in self._conn.execute(query)]
@@ -127,7 +170,7 @@ class SnapshotReader(StoreReader):
     def members(self, run_id: int, generation: int) -> tuple[list[int], list[int], int]:
         g = tables.generations.c
         row = None
-        if is_row_id(run_id) and is_row_id(generation):
+        if is_row_id(run_id) and is_generation_number(generation):
             query = select(g.population, g.front, g.best_genome_id).where(
                 g.run_id == run_id, g.generation == generation
             )

@@ -20,6 +20,7 @@ Every animation frame updates every trace, in the same order (:func:`frame_trace
 
 from __future__ import annotations
 
+import html
 import math
 from typing import TYPE_CHECKING, Any
 
@@ -271,7 +272,9 @@ def scene_layout(fig: Any, data: ReplayData, title: str) -> None:
     play = {"frame": {"duration": 60, "redraw": True}, "fromcurrent": True, "mode": "immediate"}
     still = {"frame": {"duration": 0, "redraw": True}, "mode": "immediate"}
     fig.update_layout(
-        title=title,
+        # Plotly renders <b>, <a href> ... in a title; the title holds names from the run
+        # database, shown as typed.
+        title=html.escape(title, quote=False),
         height=720,
         uirevision="replay",
         scene={

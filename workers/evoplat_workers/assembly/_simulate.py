@@ -40,6 +40,7 @@ The [code]/[text] options and where the spec is silent on the proximity angles: 
 from __future__ import annotations
 
 import math
+import threading
 from collections.abc import Sequence
 from dataclasses import dataclass
 from itertools import chain
@@ -123,14 +124,21 @@ def thruster_directions(kind: str) -> np.ndarray:
     return unit
 
 
+_CLIENTS_LOCK = threading.Lock()
+"""Held for a whole simulation: the process's PyBullet clients (``_world.clients``) are shared,
+and a simulation started in another thread (the dashboard serves replays from a thread pool)
+would reset and rebuild a world in the middle of this one."""
+
+
 def simulate_batch(controllers: Sequence[Controller], options: SimOptions) -> dict[str, np.ndarray]:
     """Simulate each controller's fleet once; one float64 array per component (COMPONENTS)."""
     if not controllers:
         return {name: np.zeros(0) for name in COMPONENTS}
-    try:
-        return _simulate(controllers, options, None)
-    except _BoundViolated:
-        return _simulate(controllers, options, None, shortcuts=False)
+    with _CLIENTS_LOCK:
+        try:
+            return _simulate(controllers, options, None)
+        except _BoundViolated:
+            return _simulate(controllers, options, None, shortcuts=False)
 
 
 def simulate_trace(controller: Controller, options: SimOptions) -> dict[str, np.ndarray]:
@@ -143,11 +151,12 @@ def simulate_trace(controller: Controller, options: SimOptions) -> dict[str, np.
     components, and every component of ``simulate_batch`` as a 0-d array under its own name.
     """
     trace: dict[str, list[Any]] = {}
-    try:
-        result = _simulate([controller], options, trace)
-    except _BoundViolated:
-        trace.clear()
-        result = _simulate([controller], options, trace, shortcuts=False)
+    with _CLIENTS_LOCK:
+        try:
+            result = _simulate([controller], options, trace)
+        except _BoundViolated:
+            trace.clear()
+            result = _simulate([controller], options, trace, shortcuts=False)
     out = {k: np.asarray(v) for k, v in trace.items()}
     out.update({k: np.asarray(v[0]) for k, v in result.items()})
     return out
