@@ -113,7 +113,9 @@ def test_the_dashboard_is_live(
         page.click("tr[data-experiment='dash'] a")
         page.wait_for_selector("#runs a")
         page.click("#runs tr:nth-child(2) a")
-        page.wait_for_function("document.getElementById('facts').textContent.includes('queued')")
+        # The click starts a navigation: until the run page is there, the experiment page
+        # (which has no #facts) may be the one asked; a predicate that threw would end the wait.
+        page.wait_for_function("document.getElementById('facts')?.textContent.includes('queued')")
         assert page.input_value("#slider") == "0"
         # Now a driver writes: the open page follows without a reload. The driver is waited
         # for first, so that one that fails fails the test at once.
@@ -137,7 +139,7 @@ def test_the_dashboard_is_live(
         assert page.inner_text("#ancestry").count("\n") >= 1
         page.goto(served.base + "/")
         page.wait_for_function(
-            "document.getElementById('experiments').innerText.includes('164 / 164')"
+            "document.getElementById('experiments')?.innerText.includes('164 / 164')"
         )
         page.screenshot(path=str(shots(tmp_path) / "dashboard-list-after.png"))
         assert errors == []
