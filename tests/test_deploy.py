@@ -856,6 +856,25 @@ def test_a_missing_or_written_token_is_caught(name: str) -> None:
 # --- The sbatch script, run --------------------------------------------------------------------
 
 # Stand-ins for Slurm on one machine: srun runs its command here, every node is this one.
+TURNS = """
+    if [[ "$1" != start ]]; then exec REAL_RAY "$@"; fi
+    block=0; args=()
+    for arg in "$@"; do
+      if [[ "$arg" == --block ]]; then block=1; else args+=("$arg"); fi
+    done
+    flock /tmp/ray/start.lock REAL_RAY "${args[@]}" || exit $?
+    if (( block )); then exec sleep infinity; fi  # as --block does: the step lasts
+"""
+"""A ``ray`` for the one-machine sbatch test: ``ray start`` waits for its turn (and for
+``--block``, stays), every other command is the real ``ray``'s."""
+
+RAY_LOGS_TO_STDERR = (
+    "tail -n 30 /tmp/ray/session_*/logs/raylet*.out /tmp/ray/session_*/logs/raylet*.err "
+    "/tmp/ray/session_*/logs/gcs_server.out >&2"
+)
+"""Shows the end of the Ray logs of the namespace's private /tmp/ray, which goes with it: what
+a Ray process that failed to start said."""
+
 STANDINS = {
     "srun": """
         while [[ $# -gt 0 && "$1" == -* ]]; do
@@ -931,13 +950,26 @@ def test_the_sbatch_script_works_a_queue_on_one_machine(tmp_path: Path) -> None:
     is this machine: head and worker start, the schema is brought up, the driver joins with no
     CPUs, attaches with "auto" and works a small job to the end. It runs in a network namespace
     of its own (only its loopback) with a private /tmp/ray and its own process ids, so no
-    other Ray is in reach, nor stopped."""
+    other Ray is in reach, nor stopped.
+
+    The script's ``ray start`` commands take turns (TURNS): on an allocation each runs on a host
+    of its own, but here the worker's and the driver's node start at once on one address, and
+    Ray picks a node's ports by asking for free ones and letting them go, so both could pick
+    the same one (a raylet aborted in bind, 3 times in 10 with a CPU busy)."""
     if os.geteuid() != 0 or shutil.which("unshare") is None:
         pytest.skip("needs root and unshare for a private network and /tmp/ray")
     bin_dir = tmp_path / "bin"
     bin_dir.mkdir()
-    for name, body in STANDINS.items():
-        path = bin_dir / name
+    venv = tmp_path / "venv"
+    (venv / "bin").mkdir(parents=True)
+    # The script activates EVOPLAT_VENV: this one puts the turn-taking `ray` before the real
+    # environment's commands.
+    (venv / "bin" / "activate").write_text(
+        f"PATH={shlex.quote(str(venv / 'bin'))}:{shlex.quote(str(BIN))}:$PATH\n"
+    )
+    standins = {**STANDINS, "ray": TURNS.replace("REAL_RAY", shlex.quote(str(BIN / "ray")))}
+    for name, body in standins.items():
+        path = (venv / "bin" if name == "ray" else bin_dir) / name
         path.write_text("#!/bin/bash\n" + textwrap.dedent(body))
         path.chmod(0o755)
     db = f"sqlite:///{tmp_path / 'runs.db'}"
@@ -960,11 +992,12 @@ def test_the_sbatch_script_works_a_queue_on_one_machine(tmp_path: Path) -> None:
     # ends with the namespace's first process.
     inside = (
         "set -e; mkdir -p /tmp/ray; mount -t tmpfs tmpfs /tmp/ray; ip link set lo up; "
-        f"bash {shlex.quote(str(SBATCH))}; code=$?; exit $code"
+        f"bash {shlex.quote(str(SBATCH))} || "
+        f"{{ code=$?; {RAY_LOGS_TO_STDERR} || true; exit $code; }}"
     )
     env |= {
         "PATH": f"{bin_dir}:{os.environ['PATH']}",
-        "EVOPLAT_VENV": str(BIN.parent),
+        "EVOPLAT_VENV": str(venv),
         "SLURM_JOB_NODELIST": "node1,node2",
         "SLURMD_NODENAME": "node1",
         "SLURM_CPUS_PER_TASK": "2",
@@ -990,7 +1023,7 @@ def test_the_sbatch_script_works_a_queue_on_one_machine(tmp_path: Path) -> None:
         timeout=600,
     )
     out = proc.stdout + proc.stderr
-    assert proc.returncode == 0, out[-4000:]
+    assert proc.returncode == 0, out[-8000:]
     assert "Ray head on node1 (127.0.0.1:6379), 2 node(s)" in out
     status = subprocess.run(
         [evoplat, "status", "--db", db], env=env, capture_output=True, text=True, check=True
