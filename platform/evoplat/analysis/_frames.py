@@ -17,7 +17,7 @@ import pandas as pd
 from evoplat.errors import NotFoundError
 from evoplat.jobs import ResolvedRun
 from evoplat.records import ExperimentRecord, RunRecord
-from evoplat.store import TABLE_COLUMNS, Store, StoreReader, loads, open_store
+from evoplat.store import TABLE_COLUMNS, Store, StoreReader, is_row_id, loads, open_store
 
 Source = Store | str | None
 """A store, a database URL, a SQLite file path, or ``None`` for the default database."""
@@ -53,7 +53,7 @@ def selected_runs(
         return reader.runs(exp.id)
     wanted = set(runs)
     # Only the runs asked for are read: the dashboard's page of 500 of 50,000 runs.
-    ids = sorted(i for i in wanted if 0 <= i < 2**63)
+    ids = sorted(i for i in wanted if is_row_id(i))
     found = [r for at in range(0, len(ids), 500) for r in reader.runs_by_ids(ids[at : at + 500])]
     chosen = [r for r in found if r.experiment_id == exp.id]
     missing = wanted - {r.id for r in chosen}

@@ -17,7 +17,7 @@ from evoplat.dashboard import _data, _pages, _replays
 from evoplat.dashboard._access import COOKIE, ASGIApp, HostAllowed, TokenRequired
 from evoplat.dashboard._source import DatabaseReplacedError, Watched
 from evoplat.errors import EvoplatError, NotFoundError
-from evoplat.store import Store
+from evoplat.store import MAX_ROW_ID, Store
 
 
 @functools.cache
@@ -28,7 +28,7 @@ def _plotly_js() -> str:
     return script
 
 
-MAX_ID = 2**63 - 1
+MAX_ID = MAX_ROW_ID
 """The largest id a row can have (a signed 64-bit integer): a larger one names nothing."""
 
 

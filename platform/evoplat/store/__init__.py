@@ -24,7 +24,7 @@ from evoplat.store._contract import (
 )
 from evoplat.store._listing import Listing, read_listing
 from evoplat.store._revision import SchemaState, mismatch_message
-from evoplat.store._rows import loads
+from evoplat.store._rows import MAX_ROW_ID, is_row_id, loads
 from evoplat.store._url import (
     DEFAULT_URL,
     ENV_VAR,
@@ -41,6 +41,7 @@ if typing.TYPE_CHECKING:
 __all__ = [
     "DEFAULT_URL",
     "ENV_VAR",
+    "MAX_ROW_ID",
     "TABLE_COLUMNS",
     "DeletedRows",
     "FrontRow",
@@ -54,6 +55,7 @@ __all__ = [
     "StoreReader",
     "TableName",
     "dumps",
+    "is_row_id",
     "loads",
     "mask_secrets",
     "mask_url",
